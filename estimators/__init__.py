@@ -1,0 +1,1 @@
+"""Virtual sensors: sliding-mode observer, TDNN, LOLIMOT, synthetic torque."""

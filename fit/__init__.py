@@ -1,0 +1,1 @@
+"""Fitting: crank-train and Wiebe identification, LOLIMOT construction, training loop."""

@@ -1,0 +1,1 @@
+"""Indicating analysis from cylinder pressure (issue: combustion analysis)."""

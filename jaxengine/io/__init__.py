@@ -1,0 +1,1 @@
+"""Dataset files: HDF5, MDF4, MATLAB .mat."""

@@ -1,0 +1,1 @@
+"""Sensor models: toothed wheel, encoder, pressure transducer, resampling."""
