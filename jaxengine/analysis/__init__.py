@@ -1,1 +1,23 @@
-"""Indicating analysis from cylinder pressure (issue: combustion analysis)."""
+"""Indicating analysis from cylinder pressure: pegging, TDC, IMEP, heat release, MFB.
+
+Every function takes arrays [..., n_samples] of pressure (Pa) with their crank angles
+(deg after firing TDC, [n_samples]) and volumes (m^3), is jit-able and batches over the
+leading axes. Bad input raises a ValueError naming the problem before anything compiles.
+"""
+
+from ._imep import imep as imep, imep_parts as imep_parts, ImepParts as ImepParts
+from ._pegging import (
+    peg_intake as peg_intake,
+    peg_polytropic as peg_polytropic,
+    pegging_offset as pegging_offset,
+)
+from ._rassweiler_whitrow import (
+    rassweiler_whitrow as rassweiler_whitrow,
+    RassweilerWhitrow as RassweilerWhitrow,
+)
+from ._synthetic import (
+    gamma_of_temperature as gamma_of_temperature,
+    synthetic_cycle as synthetic_cycle,
+    wiebe_mfb as wiebe_mfb,
+    wiebe_mfb_at as wiebe_mfb_at,
+)

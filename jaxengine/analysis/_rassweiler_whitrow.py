@@ -1,0 +1,206 @@
+"""Rassweiler-Withrow mass fraction burned with Shayler's iterated polytropic indices.
+
+Rassweiler & Withrow (SAE Trans. 42, 1938) split each step's pressure change into a polytropic
+part and a combustion part, Delta p_c = p_{i+1} - p_i (V_i/V_{i+1})^n. Referred to one volume the
+combustion parts are proportional to the heat released; here each step's rise is referred to the
+step's mid volume, dq_i = Delta(p V^n)_i / V_mid^(n-1), which is exact for a polytropic gas in the
+limit of small steps (d(p V^n) = (n - 1) V^(n-1) dQ). Shayler et al. (SAE 900351) iterate the
+compression index (fitted on the compression before the start of combustion) and the expansion
+index (fitted after its end) until the combustion rise is zero at both ends (paper 002, fig. 8):
+the compression index is used up to TDC and the expansion index after it.
+"""
+
+import functools
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float
+
+from ._checks import check_trace, check_window, is_concrete
+
+
+class RassweilerWhitrow(eqx.Module):
+    """Result of `rassweiler_whitrow`; angles in degrees after firing TDC, shapes [...] unless
+    noted. Every angle is NaN where `misfire` is True (no combustion: never a made-up MFB50)."""
+
+    mfb: Float[Array, "... n"]
+    mfb5_deg: Float[Array, "..."]
+    mfb10_deg: Float[Array, "..."]
+    mfb50_deg: Float[Array, "..."]
+    mfb90_deg: Float[Array, "..."]
+    soc_deg: Float[Array, "..."]  # MFB 0.1 %
+    eoc_deg: Float[Array, "..."]  # MFB 99.9 %
+    n_compression: Float[Array, "..."]
+    n_expansion: Float[Array, "..."]
+    combustion_pressure_rise_pa: Float[Array, "..."]
+    misfire: Bool[Array, "..."]
+
+    @property
+    def no_combustion(self):
+        """Alias of `misfire`."""
+        return self.misfire
+
+    @property
+    def burn_duration_10_90_deg(self):
+        return self.mfb90_deg - self.mfb10_deg
+
+    @property
+    def burn_duration_0_10_deg(self):
+        """Flame development angle, SOC to MFB10."""
+        return self.mfb10_deg - self.soc_deg
+
+    @property
+    def burn_duration_0_90_deg(self):
+        return self.mfb90_deg - self.soc_deg
+
+
+def _slope_fit(lnp, lnv, mask):
+    """Polytropic index n = -d ln p / d ln V by least squares on mask (per cycle)."""
+    w = mask.astype(lnp.dtype)
+    sw = jnp.maximum(jnp.sum(w, axis=-1, keepdims=True), 1.0)
+    mv = jnp.sum(w * lnv, axis=-1, keepdims=True) / sw
+    mp = jnp.sum(w * lnp, axis=-1, keepdims=True) / sw
+    dv = (lnv - mv) * w
+    num = jnp.sum(dv * (lnp - mp), axis=-1)
+    den = jnp.sum(dv * dv, axis=-1)
+    return jnp.clip(-num / jnp.where(den > 0, den, 1.0), 1.0, 1.7)
+
+
+def _first_crossing(y, theta, level):
+    """First angle where y (rising) reaches `level`, by linear interpolation between samples."""
+    above = y >= level
+    i = jnp.clip(jnp.argmax(above, axis=-1), 1, y.shape[-1] - 1)
+    y1 = jnp.take_along_axis(y, i[..., None], axis=-1)[..., 0]
+    y0 = jnp.take_along_axis(y, (i - 1)[..., None], axis=-1)[..., 0]
+    t1, t0 = theta[i], theta[i - 1]
+    f = jnp.clip((level - y0) / jnp.where(y1 > y0, y1 - y0, 1.0), 0.0, 1.0)
+    return t0 + f * (t1 - t0)
+
+
+@functools.partial(
+    jax.jit, static_argnames=("region", "compression", "margin", "expansion_len", "iterations",
+                              "misfire_threshold"))
+def _rw(p, v, theta, region, compression, margin, expansion_len, iterations, misfire_threshold):
+    dtype = p.dtype
+    v = jnp.broadcast_to(v, p.shape)
+    lnv = jnp.log(v)
+    lnp = jnp.log(jnp.maximum(p, 1.0))
+    lo, hi = region
+    # Step quantities (n - 1 steps).
+    t0, t1 = theta[:-1], theta[1:]
+    tm = 0.5 * (t0 + t1)
+    step_in = (t0 >= lo) & (t1 <= hi)
+    lnvm = jnp.log(0.5 * (v[..., :-1] + v[..., 1:]))
+    a0 = lnv[..., :-1] - lnvm
+    a1 = lnv[..., 1:] - lnvm
+    vm = jnp.exp(lnvm)
+    pref = jnp.max(jnp.where((theta >= lo) & (theta <= hi), p * v, 0.0), axis=-1)
+
+    def combustion_steps(n_c, n_e):
+        n = jnp.where(tm < 0, n_c[..., None], n_e[..., None])
+        dq = vm * (p[..., 1:] * jnp.exp(n * a1) - p[..., :-1] * jnp.exp(n * a0))
+        dq = jnp.where(step_in, dq, 0.0)
+        cum = jnp.concatenate([jnp.zeros_like(dq[..., :1]), jnp.cumsum(dq, axis=-1)], axis=-1)
+        return dq, cum
+
+    def soc_eoc(dq, cum):
+        # Peak burn rate, then the last minimum of the cumulative rise before it (SOC) and its
+        # maximum after it (EOC).
+        ipk = jnp.argmax(jnp.where(step_in & (tm > compression[0]), dq, -jnp.inf), axis=-1)
+        tpk = tm[ipk]
+        inside = (theta >= lo) & (theta <= hi)
+        before = inside & (theta <= tpk[..., None])
+        after = inside & (theta >= tpk[..., None])
+        # Ties go to the latest minimum / earliest maximum.
+        big = jnp.asarray(jnp.finfo(dtype).max, dtype)
+        isoc = theta.shape[0] - 1 - jnp.argmin(jnp.where(before, cum, big)[..., ::-1], axis=-1)
+        ieoc = jnp.argmax(jnp.where(after, cum, -big), axis=-1)
+        return isoc, ieoc
+
+    comp_lo, comp_hi = compression
+    comp_mask0 = (theta >= comp_lo) & (theta <= comp_hi)
+    n_c = _slope_fit(lnp, lnv, comp_mask0)
+    exp_mask0 = (theta >= hi - expansion_len) & (theta <= hi)
+    n_e = _slope_fit(lnp, lnv, exp_mask0)
+    for _ in range(iterations):
+        dq, cum = combustion_steps(n_c, n_e)
+        isoc, ieoc = soc_eoc(dq, cum)
+        soc, eoc = theta[isoc], theta[ieoc]
+        # Compression window ends `margin` before SOC (at least 15 deg long); the expansion
+        # window starts `margin` after EOC (at least 10 deg long, inside the region).
+        c_hi = jnp.maximum(jnp.minimum(soc - margin, comp_hi), comp_lo + 15.0)
+        comp_mask = (theta >= comp_lo) & (theta <= c_hi[..., None])
+        e_lo = jnp.minimum(eoc + margin, hi - 10.0)
+        e_hi = jnp.minimum(e_lo + expansion_len, hi)
+        exp_mask = (theta >= e_lo[..., None]) & (theta <= e_hi[..., None])
+        n_c = _slope_fit(lnp, lnv, comp_mask)
+        n_e = _slope_fit(lnp, lnv, exp_mask)
+    dq, cum = combustion_steps(n_c, n_e)
+    isoc, ieoc = soc_eoc(dq, cum)
+    soc, eoc = theta[isoc], theta[ieoc]
+    c_soc = jnp.take_along_axis(cum, isoc[..., None], axis=-1)
+    c_eoc = jnp.take_along_axis(cum, ieoc[..., None], axis=-1)
+    total = (c_eoc - c_soc)[..., 0]
+    misfire = total < misfire_threshold * pref
+    mfb = (cum - c_soc) / jnp.where(total > 0, total, 1.0)[..., None]
+    mfb = jnp.where(theta < soc[..., None], 0.0, jnp.where(theta > eoc[..., None], 1.0, mfb))
+    mfb = jnp.where(misfire[..., None], 0.0, jnp.clip(mfb, 0.0, 1.0)).astype(dtype)
+    nan = jnp.asarray(jnp.nan, dtype)
+
+    def at(x):
+        return jnp.where(misfire, nan, _first_crossing(mfb, theta, x))
+
+    vc = jnp.min(v, axis=-1)
+    return RassweilerWhitrow(
+        mfb=mfb, mfb5_deg=at(0.05), mfb10_deg=at(0.10), mfb50_deg=at(0.50), mfb90_deg=at(0.90),
+        # Reported SOC/EOC: where the MFB leaves 0.1 % and reaches 99.9 % (for a Wiebe law with
+        # a = 6.908 these are theta0 + 0.02 dtheta and theta0 + dtheta).
+        soc_deg=at(0.001), eoc_deg=at(0.999),
+        n_compression=n_c, n_expansion=n_e,
+        # Referred to the clearance volume: dq / V_c is a pressure rise at TDC (Pa).
+        combustion_pressure_rise_pa=total / vc, misfire=misfire,
+    )
+
+
+def rassweiler_whitrow(pressure_pa, volume_m3, crank_angle_deg, *, region_deg=(-90.0, 130.0),
+                       compression_deg=(-90.0, -30.0), margin_deg=5.0, expansion_deg=30.0,
+                       iterations=4, misfire_threshold=0.1) -> RassweilerWhitrow:
+    """Mass fraction burned by Rassweiler-Withrow with Shayler's iterated polytropic indices.
+
+    **Arguments:**
+    - `pressure_pa`: pegged cylinder pressure (Pa) [..., n].
+    - `volume_m3`: cylinder volume (m^3) [..., n] or [n].
+    - `crank_angle_deg`: [n], degrees after firing TDC, increasing (any step).
+    - `region_deg`: the closed part analysed (clipped to the data), IVC..EVO or inside it.
+    - `compression_deg`: the first compression window for n_c; it then ends `margin_deg` before
+      the start of combustion. The expansion window (`expansion_deg` long) starts `margin_deg`
+      after the end of combustion.
+    - `misfire_threshold`: a cycle whose combustion rise is below this fraction of max(p V)
+      is flagged `misfire` and gets NaN angles.
+
+    **Returns:** a `RassweilerWhitrow` (mfb [..., n], mfb5/10/50/90_deg, soc_deg, eoc_deg,
+    indices, misfire).
+
+    !!! example
+        ```python
+        import numpy as np, jaxengine as je
+        from jaxengine.analysis import synthetic_cycle
+        th = np.arange(-360.0, 360.0, 1.0)
+        tr = synthetic_cycle(th)
+        rw = je.analysis.rassweiler_whitrow(tr["pressure"], tr["volume"], th)
+        float(rw.mfb50_deg), tr["mfb50_deg"]   # ~ equal
+        ```
+    """
+    p, v, t = check_trace(pressure_pa, volume_m3, crank_angle_deg)
+    region = (float(region_deg[0]), float(region_deg[1]))
+    if is_concrete(t):  # clip the default region to partial records (IVC..EVO)
+        region = (max(region[0], float(t[0])), min(region[1], float(t[-1])))
+    region = check_window(t, region, "region_deg", min_samples=20)
+    compression = (max(float(compression_deg[0]), region[0]), float(compression_deg[1]))
+    compression = check_window(t, compression, "compression_deg", min_samples=4)
+    if region[1] - region[0] < 60.0:
+        raise ValueError(f"region_deg covers {region[0]}..{region[1]} deg of data; R&W needs the "
+                         "compression, the combustion and part of the expansion (>= 60 deg)")
+    return _rw(p, v, t, region, compression, float(margin_deg), float(expansion_deg),
+               int(iterations), float(misfire_threshold))
