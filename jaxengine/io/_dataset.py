@@ -1,0 +1,71 @@
+"""`Dataset`: what a dataset file holds, as one object."""
+
+from typing import Any
+
+import equinox as eqx
+import numpy as np
+
+from .._operating_point import OperatingPoint
+from . import _tree
+
+
+class Dataset(eqx.Module):
+    """A simulated (or recorded) dataset: operating points, results, sensor outputs, spec, metadata.
+
+    Every array has the operating point as its leading axis: `ds.result.pressure[i]` is operating
+    point `i`'s `[n_cycles, n_cyl, n_samples]` pressure (Pa). Arrays are numpy (files can be larger
+    than device memory); `jax.numpy` takes them as they are.
+
+    **Fields:**
+    - `ops`: the `je.OperatingPoint` batch, `[n_ops]` per field.
+    - `result`: the `je.SimResult` batch (a `Record` of the stored fields when the writer stored a
+      subset, or when the class is not importable here).
+    - `sensors`: `{sensor name: its output Module}`, e.g. `sensors["wheel"].tooth_time`.
+    - `spec`: the `EngineSpec` (rebuilt from the TOML stored in the file), or `None` if the spec
+      cannot be rebuilt here; `meta["spec_toml"]` always holds the text.
+    - `meta`: `dict` of seed, package version, `n_cycles`, simulate options, `op_index` (the
+      operating-point indices present, all of them unless the run was interrupted), `complete`.
+
+    !!! example
+        ```python
+        ds = je.io.load("run.h5")
+        ds.result.imep_pa.mean(axis=(1, 2))  # [n_ops] Pa
+        ds.ops.speed_rpm                      # [n_ops] rev/min
+        ```
+    """
+
+    ops: OperatingPoint
+    result: Any
+    sensors: dict[str, Any]
+    spec: Any
+    meta: dict[str, Any]
+
+    @property
+    def n_ops(self) -> int:
+        return int(np.shape(self.ops.speed_rpm)[0]) if np.ndim(self.ops.speed_rpm) else 1
+
+    def select(self, index) -> "Dataset":
+        """The dataset restricted to operating points `index` (an int, slice or index array).
+
+        An int keeps the leading axis (length 1), so the result is still a batch.
+        """
+        if isinstance(index, int):
+            index = [index]
+        import jax
+
+        pick = lambda x: np.asarray(x)[index] if eqx.is_array_like(x) and np.ndim(x) else x
+        meta = dict(self.meta)
+        if "op_index" in meta:
+            meta["op_index"] = np.asarray(meta["op_index"])[index]
+        return Dataset(
+            ops=jax.tree.map(pick, self.ops),
+            result=_map_record(pick, self.result),
+            sensors={k: _map_record(pick, v) for k, v in self.sensors.items()},
+            spec=self.spec,
+            meta=meta,
+        )
+
+
+def _map_record(fn, obj):
+    arrays, classes, statics = _tree.flatten(obj)
+    return _tree.unflatten({k: fn(v) for k, v in arrays.items()}, classes, statics)

@@ -1,0 +1,36 @@
+"""Operating maps: grids, Latin hypercubes, schedules, targeting, and running them in batches.
+
+!!! example
+    ```python
+    import jax, jaxengine as je
+    spec = je.presets.get("dmb-i4")
+    ops = je.maps.grid(speed_rpm=[1500, 2500], intake_pressure_bar=[0.6, 0.9])
+    res, sensors = je.maps.run(spec, ops, n_cycles=10, seed=0, batch_size=64)
+    ```
+"""
+
+from ._batch import (
+    iterate_batches as iterate_batches,
+    op_key as op_key,
+    op_keys as op_keys,
+    run as run,
+    SENSOR_STREAM as SENSOR_STREAM,
+    simulate_batch as simulate_batch,
+)
+from ._design import (
+    concat as concat,
+    grid as grid,
+    index as index,
+    latin_hypercube as latin_hypercube,
+    n_points as n_points,
+)
+from ._mapfile import load_map as load_map, MapFile as MapFile, parse_map as parse_map
+from ._sensors import DatasetSensors as DatasetSensors
+from ._schedule import hold as hold, ramp as ramp, schedule as schedule, simulate_schedule as simulate_schedule
+from ._targeting import (
+    QUANTITIES as QUANTITIES,
+    solve_target as solve_target,
+    solve_targets as solve_targets,
+    Target as Target,
+    VARIABLES as VARIABLES,
+)
