@@ -2,8 +2,27 @@
 
 import importlib.metadata
 
-from . import analysis as analysis, kinematics as kinematics, sensors as sensors
+from . import analysis as analysis, kinematics as kinematics, presets as presets, sensors as sensors
+from ._combustion import Wiebe as Wiebe
+from ._crank import modal_analysis as modal_analysis
 from ._operating_point import OperatingPoint as OperatingPoint
+from ._result import RESULT_MESSAGES as RESULT_MESSAGES, CycleEnergy as CycleEnergy, SimResult as SimResult
+from ._simulate import simulate as simulate
+from ._solvers import (
+    DiffraxReference as DiffraxReference,
+    LinearlyImplicitTrapezoid as LinearlyImplicitTrapezoid,
+)
+from ._spec import (
+    Combustion as Combustion,
+    CrankTrain as CrankTrain,
+    Dynamometer as Dynamometer,
+    EngineSpec as EngineSpec,
+    Friction as Friction,
+    Gas as Gas,
+    Geometry as Geometry,
+    HeatTransfer as HeatTransfer,
+    Valves as Valves,
+)
 
 
 __version__ = importlib.metadata.version("jaxengine")
