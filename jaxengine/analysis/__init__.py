@@ -21,3 +21,9 @@ from ._synthetic import (
     wiebe_mfb as wiebe_mfb,
     wiebe_mfb_at as wiebe_mfb_at,
 )
+from ._features import (
+    cov_imep as cov_imep,
+    max_pressure_rise_rate as max_pressure_rise_rate,
+    peak_pressure as peak_pressure,
+)
+from ._tdc import tdc_estimate as tdc_estimate, tdc_offset as tdc_offset, TdcEstimate as TdcEstimate
