@@ -12,6 +12,12 @@ from ._solvers import (
     DiffraxReference as DiffraxReference,
     LinearlyImplicitTrapezoid as LinearlyImplicitTrapezoid,
 )
+from ._spec_toml import (
+    load_spec as load_spec,
+    save_spec as save_spec,
+    spec_from_toml as spec_from_toml,
+    spec_to_toml as spec_to_toml,
+)
 from ._spec import (
     Combustion as Combustion,
     CrankTrain as CrankTrain,
