@@ -37,19 +37,43 @@ class OperatingPoint(eqx.Module):
         ```
     """
 
-    speed_rpm: Float[Array, "..."] = eqx.field(converter=_arr, default=2000.0)
-    intake_pressure_bar: Float[Array, "..."] = eqx.field(converter=_arr, default=1.0)
-    intake_temperature_k: Float[Array, "..."] = eqx.field(converter=_arr, default=308.0)
-    exhaust_pressure_bar: Float[Array, "..."] = eqx.field(converter=_arr, default=1.05)
-    spark_advance_deg: Float[Array, "..."] = eqx.field(converter=_arr, default=25.0)
-    afr: Float[Array, "..."] = eqx.field(converter=_arr, default=14.7)
-    fuel_mass_mg: Float[Array, "..."] = eqx.field(converter=_arr, default=15.0)
-    injection_advance_deg: Float[Array, "..."] = eqx.field(converter=_arr, default=20.0)
-    vis: Float[Array, "..."] = eqx.field(converter=_arr, default=0.0)
-    misfire_rate: Float[Array, "..."] = eqx.field(converter=_arr, default=0.0)
+    speed_rpm: Float[Array, "..."]
+    intake_pressure_bar: Float[Array, "..."]
+    intake_temperature_k: Float[Array, "..."]
+    exhaust_pressure_bar: Float[Array, "..."]
+    spark_advance_deg: Float[Array, "..."]
+    afr: Float[Array, "..."]
+    fuel_mass_mg: Float[Array, "..."]
+    injection_advance_deg: Float[Array, "..."]
+    vis: Float[Array, "..."]
+    misfire_rate: Float[Array, "..."]
+
+    def __init__(
+        self,
+        speed_rpm=2000.0,
+        intake_pressure_bar=1.0,
+        intake_temperature_k=308.0,
+        exhaust_pressure_bar=1.05,
+        spark_advance_deg=25.0,
+        afr=14.7,
+        fuel_mass_mg=15.0,
+        injection_advance_deg=20.0,
+        vis=0.0,
+        misfire_rate=0.0,
+    ):
+        # Every field is broadcast to one shape, so a batch given by a few fields vmaps whole.
+        values = jnp.broadcast_arrays(*(_arr(v) for v in (
+            speed_rpm, intake_pressure_bar, intake_temperature_k, exhaust_pressure_bar,
+            spark_advance_deg, afr, fuel_mass_mg, injection_advance_deg, vis, misfire_rate)))
+        (self.speed_rpm, self.intake_pressure_bar, self.intake_temperature_k,
+         self.exhaust_pressure_bar, self.spark_advance_deg, self.afr, self.fuel_mass_mg,
+         self.injection_advance_deg, self.vis, self.misfire_rate) = values
 
 
-OPERATING_POINT_FIELDS = tuple(f.name for f in OperatingPoint.__dataclass_fields__.values())
+OPERATING_POINT_FIELDS = (
+    "speed_rpm", "intake_pressure_bar", "intake_temperature_k", "exhaust_pressure_bar",
+    "spark_advance_deg", "afr", "fuel_mass_mg", "injection_advance_deg", "vis", "misfire_rate",
+)
 
 # (lower, upper) physically admissible bounds, checked on concrete values before compiling.
 OPERATING_POINT_BOUNDS = {
