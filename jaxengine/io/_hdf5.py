@@ -93,9 +93,11 @@ def create(
             f.create_dataset(p, shape=(n_ops, *shape), dtype=dtype, dcpl=_dcpl())
         taken = set(f.keys())
         for p in layout:
-            name = p.split("/")[-1] if p.startswith("sensors/") else p.split("/", 1)[1]
-            if "/" not in name and name not in taken:
-                f[name] = h5py.SoftLink("/" + p)
+            # Sensor outputs by their field name; result fields (and nested groups: wiebe) by theirs.
+            target = p if p.startswith("sensors/") else "/".join(p.split("/")[:2])
+            name = target.split("/")[-1]
+            if name not in taken:
+                f[name] = h5py.SoftLink("/" + target)
                 taken.add(name)
 
 
@@ -132,7 +134,9 @@ def open_file(path: str, mode: str = "r") -> h5py.File:
     try:
         f = h5py.File(path, mode)
     except OSError as e:
-        reason = str(e).split("(")[0].strip().rstrip(",")
+        text = str(e)
+        # h5py says "Unable to synchronously open file (truncated file: eof = ...)": keep the cause.
+        reason = text[text.find("(") + 1 : text.rfind(")")] if "(" in text else text
         raise DatasetError(
             f"{path}: not a readable HDF5 file, it may be truncated or corrupt ({reason})"
         ) from None
@@ -196,7 +200,12 @@ def read(path: str, *, ops=None) -> tuple[dict[str, Any], dict[str, np.ndarray],
             h = header(f)
             present = np.flatnonzero(h["done"])
             if ops is not None:
-                want = np.arange(h["n_ops_total"])[ops]
+                try:
+                    want = np.atleast_1d(np.arange(h["n_ops_total"])[ops])
+                except IndexError:
+                    raise DatasetError(
+                        f"{path}: has no operating point {ops!r}; it holds 0..{h['n_ops_total'] - 1}"
+                    ) from None
                 missing = np.setdiff1d(want, present)
                 if missing.size:
                     raise DatasetError(

@@ -18,8 +18,10 @@ def spec_text(spec: Any) -> str:
         return ""
     if isinstance(spec, str):
         return spec
-    from .. import spec_to_toml
-
+    try:
+        from .. import spec_to_toml
+    except ImportError:  # a jaxengine without spec TOML support: the file keeps the engine name only
+        return ""
     return spec_to_toml(spec)
 
 
