@@ -31,3 +31,4 @@ from ._heat_release import heat_release as heat_release, HeatRelease as HeatRele
 from ._wiebe_fit import wiebe_from_mfb as wiebe_from_mfb, WiebeFit as WiebeFit
 from ._averaging import casma as casma, moving_average as moving_average
 from ._knock import knock as knock, Knock as Knock
+from ._pipeline import cycle_features as cycle_features, CycleFeatures as CycleFeatures

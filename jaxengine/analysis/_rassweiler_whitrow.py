@@ -15,6 +15,7 @@ import functools
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Bool, Float
 
 from ._checks import check_trace, check_window, is_concrete
@@ -80,10 +81,16 @@ def _first_crossing(y, theta, level):
 
 @functools.partial(
     jax.jit, static_argnames=("region", "compression", "margin", "expansion_len", "iterations",
-                              "misfire_threshold"))
-def _rw(p, v, theta, region, compression, margin, expansion_len, iterations, misfire_threshold):
-    dtype = p.dtype
+                              "misfire_threshold", "span"))
+def _rw(p, v, theta, region, compression, margin, expansion_len, iterations, misfire_threshold,
+        span=None):
+    """`span` (static sample indices i0, i1 covering the region) restricts the work to that slice;
+    the MFB is padded back to the full length (0 before, 1 after)."""
+    n_full = p.shape[-1]
     v = jnp.broadcast_to(v, p.shape)
+    if span is not None:
+        p, v, theta = p[..., span[0]:span[1]], v[..., span[0]:span[1]], theta[span[0]:span[1]]
+    dtype = p.dtype
     lnv = jnp.log(v)
     lnp = jnp.log(jnp.maximum(p, 1.0))
     lo, hi = region
@@ -147,13 +154,19 @@ def _rw(p, v, theta, region, compression, margin, expansion_len, iterations, mis
     mfb = jnp.where(theta < soc[..., None], 0.0, jnp.where(theta > eoc[..., None], 1.0, mfb))
     mfb = jnp.where(misfire[..., None], 0.0, jnp.clip(mfb, 0.0, 1.0)).astype(dtype)
     nan = jnp.asarray(jnp.nan, dtype)
+    mfb_full = mfb
+    if span is not None:
+        before = jnp.zeros(mfb.shape[:-1] + (span[0],), dtype)
+        after = jnp.broadcast_to(jnp.where(misfire, 0.0, 1.0)[..., None].astype(dtype),
+                                 mfb.shape[:-1] + (n_full - span[1],))
+        mfb_full = jnp.concatenate([before, mfb, after], axis=-1)
 
     def at(x):
         return jnp.where(misfire, nan, _first_crossing(mfb, theta, x))
 
     vc = jnp.min(v, axis=-1)
     return RassweilerWhitrow(
-        mfb=mfb, mfb5_deg=at(0.05), mfb10_deg=at(0.10), mfb50_deg=at(0.50), mfb90_deg=at(0.90),
+        mfb=mfb_full, mfb5_deg=at(0.05), mfb10_deg=at(0.10), mfb50_deg=at(0.50), mfb90_deg=at(0.90),
         # Reported SOC/EOC: where the MFB leaves 0.1 % and reaches 99.9 % (for a Wiebe law with
         # a = 6.908 these are theta0 + 0.02 dtheta and theta0 + dtheta).
         soc_deg=at(0.001), eoc_deg=at(0.999),
@@ -203,4 +216,15 @@ def rassweiler_whitrow(pressure_pa, volume_m3, crank_angle_deg, *, region_deg=(-
         raise ValueError(f"region_deg covers {region[0]}..{region[1]} deg of data; R&W needs the "
                          "compression, the combustion and part of the expansion (>= 60 deg)")
     return _rw(p, v, t, region, compression, float(margin_deg), float(expansion_deg),
-               int(iterations), float(misfire_threshold))
+               int(iterations), float(misfire_threshold), span=static_span(t, region))
+
+
+def static_span(theta, window, pad=1):
+    """Sample indices (i0, i1) of a window (plus `pad` samples each side) on a concrete grid, or
+    None under tracing (then the masks alone select the window)."""
+    if not is_concrete(theta):
+        return None
+    t = np.asarray(theta)
+    i0 = max(int(np.searchsorted(t, window[0], side="left")) - pad, 0)
+    i1 = min(int(np.searchsorted(t, window[1], side="right")) + pad, t.shape[0])
+    return (i0, i1)
