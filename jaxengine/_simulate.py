@@ -71,8 +71,8 @@ def simulate(
 
     **Arguments:**
     - `spec`: an `EngineSpec` (`je.presets.get(name)`); `op`: an `OperatingPoint`.
-    - `n_cycles`: recorded 720-deg cycles; `warmup_cycles` run first without recording (the
-      first with the speed held, so the dynamometer starts from the engine's own torque).
+    - `n_cycles`: recorded 720-deg cycles; `warmup_cycles` run first without recording (all
+      but the last with the speed held, so the dynamometer starts from the engine's own torque).
     - `key`: a `jax.random` key for cycle-to-cycle variation and random misfire.
     - `step_deg`: integration step (crank degrees); `output_step_deg`: sample step of the result.
     - `motored`: no combustion (implies `speed_mode="prescribed"`); `heat_transfer`,
@@ -203,8 +203,7 @@ def _reset_integrals(y: EngineState) -> EngineState:
 
 
 def _kinetic_potential(spec, cond, cyc, ang, y):
-    inertia = crank_inertia(spec, cond, cyc, ang, y)
-    inertia = inertia.at[spec.crank.load_mass].add(-cyc.dyno_inertia)
+    inertia = crank_inertia(spec, cond, cyc, ang, y)  # dyno rotor included
     kinetic = 0.5 * jnp.sum(inertia * y.crank.omega**2)
     potential = 0.5 * jnp.sum(y.crank.twist * chain_apply(spec.crank.stiffness, y.crank.twist))
     return kinetic, potential
@@ -233,7 +232,7 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, solver, static: _S
     dvolume_out = ang_start.dvolume[:, 0]
     cond = _conditions(spec, op)
     ref = spec.crank.load_mass
-    inertia_total = jnp.sum(mean_inertia(spec))
+    inertia_total = jnp.sum(mean_inertia(spec)) + spec.dynamometer.inertia
     big_inertia = 1e6 * inertia_total
     evo = spec.valves.exhaust_open_deg
     fric = spec.friction
@@ -267,7 +266,7 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, solver, static: _S
         return jax.lax.scan(output_interval, y, (ang_start, ang_end))
 
     def cycle(carry, x):
-        y, w_prev, load_torque, friction_torque, residual, result = carry
+        y, w_prev, load_torque, feedforward, friction_torque, residual, result = carry
         cycle_keys, perturbed, dyno_inertia, override, pattern = x
         fresh_energy = jnp.ones((n_cyl,))
         w_nom = _per_cylinder(nominal_wiebe(spec, op, residual, fresh_energy), n_cyl)
@@ -302,8 +301,13 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, solver, static: _S
         # the ripple offset of this cycle, with its linear trend removed (else period-2 hunting).
         target = cond.omega_set + 0.5 * (omega_start + omega_end) - omega_mean
         net_work = y1.crank.gas_work - y1.crank.friction_work - y1.crank.damper_work
-        load_new = (net_work - spec.dynamometer.gain * 0.5 * inertia_total
-                    * (target**2 - omega_end**2)) / (4 * math.pi)
+        dyno = spec.dynamometer
+        # While the speed is held (warm-up), the feed-forward is that cycle's work itself.
+        weight = jnp.where((feedforward == 0.0) | (dyno_inertia >= big_inertia), 1.0,
+                           dyno.smoothing)
+        feedforward_new = feedforward + weight * (net_work / (4 * math.pi) - feedforward)
+        load_new = feedforward_new - dyno.gain * 0.5 * inertia_total * (
+            target**2 - omega_end**2) / (4 * math.pi)
         fmep = (fric.constant + fric.peak_pressure_factor * pmax_mean
                 + fric.piston_speed_factor * cond.piston_speed
                 + fric.piston_speed_squared_factor * cond.piston_speed**2)
@@ -332,7 +336,7 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, solver, static: _S
             kinetic_end=ke1, potential_start=pe0, potential_end=pe1,
             gas_work_abs=y1.crank.gas_work_abs,
         )
-        new_carry = (y1, w_cur, load_new, friction_new, residual_new, result)
+        new_carry = (y1, w_cur, load_new, feedforward_new, friction_new, residual_new, result)
         return new_carry, (recs, w_cur, load_torque, duration, energy)
 
     # --- draws: one key per (own cycle, cylinder), from (key, cycle index) -----------------
@@ -351,10 +355,14 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, solver, static: _S
                            n_cyl)
     if wiebe_override is not None:
         w_init = jax.tree_util.tree_map(lambda t: t[0], wiebe_override)
-    carry = (y_init, w_init, jnp.zeros(()), jnp.zeros((n_cyl,)), jnp.full((n_cyl,), 0.08),
-             jnp.zeros((), jnp.int32))
-    warm_dyno = jnp.where(jnp.arange(static.warmup_cycles) == 0, big_inertia,
-                          big_inertia if static.prescribed else 0.0)
+    carry = (y_init, w_init, jnp.zeros(()), jnp.zeros(()), jnp.zeros((n_cyl,)),
+             jnp.full((n_cyl,), 0.08), jnp.zeros((), jnp.int32))
+    # All warm-up cycles but the last hold the speed (the gas exchange settles and the
+    # controller learns the load); the last runs on the dynamometer to settle the crank train.
+    last = static.warmup_cycles - 1
+    rotor = big_inertia if static.prescribed else spec.dynamometer.inertia
+    warm_dyno = jnp.where((jnp.arange(static.warmup_cycles) < last) | (last == 0), big_inertia,
+                          rotor)
     x_warm = (keys_warm, jnp.zeros((static.warmup_cycles,), bool), warm_dyno,
               stack_override(wiebe_override, static.warmup_cycles, -static.warmup_cycles),
               None if misfire_pattern is None else jnp.ones((static.warmup_cycles, n_cyl)))
@@ -363,7 +371,7 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, solver, static: _S
     if misfire_pattern is not None:
         pattern_rec = misfire_pattern[jnp.clip(jnp.arange(n_rec), 0, static.n_cycles - 1)]
     x_rec = (keys_rec, jnp.ones((n_rec,), bool),
-             jnp.full((n_rec,), big_inertia if static.prescribed else 0.0),
+             jnp.full((n_rec,), rotor),
              stack_override(wiebe_override, n_rec, 0), pattern_rec)
     carry, (recs, w_all, loads, durations, energy) = jax.lax.scan(cycle, carry, x_rec)
     result = carry[-1]

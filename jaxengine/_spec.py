@@ -187,10 +187,19 @@ class Friction(eqx.Module):
 
 
 class Dynamometer(eqx.Module):
-    """Dynamometer holding the mean speed: a cycle-synchronous controller sets the load torque
-    of each cycle from the last cycle's work and speed error (`gain` 1 = deadbeat)."""
+    """Dynamometer holding the mean speed.
+
+    A cycle-synchronous controller sets each cycle's load torque: a feed-forward of the engine's
+    net work per cycle, smoothed over cycles (`smoothing` is the weight of the newest cycle, so
+    cycle-to-cycle variation is not fed back), plus a correction that brings the next cycle's
+    mean speed back to the set-point (`gain` 1 = deadbeat). The rotor's `inertia` (kg m^2; an
+    eddy-current dyno for small engines is 0.1-0.3) turns rigidly with the load mass; set 0 for
+    an engine without a dyno.
+    """
 
     gain: Float[Array, ""] = _field(1.0)
+    smoothing: Float[Array, ""] = _field(0.3)
+    inertia: Float[Array, ""] = _field(0.2)
 
 
 class EngineSpec(eqx.Module):
