@@ -86,8 +86,8 @@ def write(path: str, *, header, ops, arrays, classes, statics, spec_toml: str) -
                 key = (kind, samples.size)
                 comment = json.dumps({"path": p, "op": i, "index": list(m), "kind": kind})
                 groups.setdefault(key, []).append(
-                    Signal(samples, None, name=_channel_name(p, m, cyl), unit=_unit(p.split("/")[-1]),
-                           comment=comment)
+                    dict(samples=samples, name=_channel_name(p, m, cyl), unit=_unit(p.split("/")[-1]),
+                         comment=comment)
                 )
         for (kind, size), signals in groups.items():
             master = np.arange(size, dtype=np.float64)
@@ -96,14 +96,15 @@ def write(path: str, *, header, ops, arrays, classes, statics, spec_toml: str) -
                 master = t.reshape(-1)
             elif kind == "cycle" and get("cycle_start_s") is not None:
                 master = get("cycle_start_s")[i].astype(np.float64)
+            if not np.all(np.isfinite(master)):
+                master = np.arange(size, dtype=np.float64)  # a failed simulation (NaN time): index it
             name = {"angle": f"op{i} crank angle", "cycle": f"op{i} cycle"}.get(kind, f"op{i} samples {size}")
-            for s in signals:
-                s.timestamps = master
-            mdf.append(signals, acq_name=name)
+            mdf.append([Signal(timestamps=master, **kw) for kw in signals], acq_name=name)
     mdf.attach(text.encode(), file_name="jaxengine.json", comment="jaxengine dataset header",
                mime="application/json", embedded=True)
-    tmp = path + ".part"
-    mdf.save(tmp, overwrite=True)
+    root, ext = os.path.splitext(path)
+    # asammdf picks the suffix itself, so use the path it reports; the rename makes the file whole.
+    tmp = mdf.save(f"{root}.part{ext or '.mf4'}", overwrite=True)
     mdf.close()
     os.replace(tmp, path)
 
@@ -114,6 +115,16 @@ def read(path: str):
     try:
         mdf = MDF(path)
     except Exception as e:
+        # asammdf's half-built reader then fails again in __del__; collect it quietly here.
+        import gc
+        import sys
+
+        hook, sys.unraisablehook = sys.unraisablehook, lambda *_: None
+        try:
+            e.__traceback__ = None
+            gc.collect()
+        finally:
+            sys.unraisablehook = hook
         raise DatasetError(f"{path}: not a readable MDF4 file, it may be truncated ({e})") from None
     try:
         text = None
