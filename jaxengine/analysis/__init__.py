@@ -32,3 +32,5 @@ from ._wiebe_fit import wiebe_from_mfb as wiebe_from_mfb, WiebeFit as WiebeFit
 from ._averaging import casma as casma, moving_average as moving_average
 from ._knock import knock as knock, Knock as Knock
 from ._pipeline import cycle_features as cycle_features, CycleFeatures as CycleFeatures
+from ._readers import read_hdf5 as read_hdf5, read_text_trace as read_text_trace
+from ._report import analyze_record as analyze_record

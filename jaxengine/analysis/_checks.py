@@ -45,7 +45,7 @@ def check_angles(theta, name="crank_angle_deg", *, uniform=False, min_samples=8)
             raise ValueError(f"{name} is not strictly increasing (sample {i + 1}: "
                              f"{float(theta[i])} -> {float(theta[i + 1])} deg); sort the trace or "
                              "unwrap the angle")
-        if uniform and (d.max() - d.min()) > 1e-6 * max(1.0, abs(d.mean())) + 1e-9:
+        if uniform and (d.max() - d.min()) > 1e-3 * abs(d.mean()) + 1e-9:
             raise ValueError(f"{name} must be uniformly spaced for this method (steps between "
                              f"{d.min():.4g} and {d.max():.4g} deg); resample it first")
 

@@ -7,7 +7,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
-from ._checks import check_trace, check_window, is_concrete
+from ._averaging import _casma
+from ._checks import check_angles, check_trace, check_window, is_concrete
 from ._features import _parabolic_peak
 from ._imep import _closed_work, _segment_work
 from ._pegging import _pegging_offset
@@ -44,7 +45,7 @@ class CycleFeatures(eqx.Module):
 FEATURE_NAMES = tuple(CycleFeatures.__dataclass_fields__)
 
 
-def _one(p, v, theta, p_int, *, peg, peg_window, n_peg, region, compression, spans):
+def _one(p, v, theta, p_int, *, peg, peg_window, n_peg, region, compression, spans, smooth):
     # p [n] one cycle (vmapped / lax.mapped over cycles); spans: static slices of the windows.
     sp, sr = spans
     if peg == "polytropic":
@@ -60,6 +61,8 @@ def _one(p, v, theta, p_int, *, peg, peg_window, n_peg, region, compression, spa
     net = _closed_work(p, v) / vd
     gross = _segment_work(p, v, theta, -180.0, 180.0) / vd
     pr, vr, tr = p[sr[0]:sr[1]], v[sr[0]:sr[1]], theta[sr[0]:sr[1]]
+    if smooth:  # CASMA before the derivative-like features (rate, R&W, peak) of noisy traces
+        pr = _casma(pr, smooth)
     pmax, pmax_deg = _parabolic_peak(pr, tr)
     rate, rate_deg = _parabolic_peak(jnp.gradient(pr, tr), tr)
     rw = _rw(pr, vr, tr, region, compression, 5.0, 30.0, ITERATIONS, 0.1)
@@ -76,16 +79,16 @@ ITERATIONS = 3
 
 
 @functools.partial(jax.jit, static_argnames=("peg", "peg_window", "region", "compression",
-                                             "batch_size", "spans"))
+                                             "batch_size", "spans", "smooth"))
 def _features(p, v, theta, p_int, n_peg, *, peg, peg_window, region, compression, batch_size,
-              spans):
+              spans, smooth):
     batch = p.shape[:-1]
     n = p.shape[-1]
     vb = jnp.broadcast_to(v, p.shape).reshape(-1, n)
     pf = p.reshape(-1, n)
     pi = jnp.broadcast_to(p_int, batch).reshape(-1)
     f = functools.partial(_one, theta=theta, peg=peg, peg_window=peg_window, n_peg=n_peg,
-                          region=region, compression=compression, spans=spans)
+                          region=region, compression=compression, spans=spans, smooth=smooth)
     out = jax.lax.map(lambda a: f(a[0], a[1], p_int=a[2]), (pf, vb, pi),
                       batch_size=min(batch_size, pf.shape[0]))
     return jax.tree.map(lambda x: x.reshape(batch), out)
@@ -93,13 +96,16 @@ def _features(p, v, theta, p_int, n_peg, *, peg, peg_window, region, compression
 
 def cycle_features(pressure_pa, volume_m3, crank_angle_deg, *, peg=None, intake_pressure_pa=None,
                    pegging_window_deg=None, polytropic_index=None, region_deg=(-90.0, 130.0),
-                   compression_deg=(-90.0, -30.0), batch_size=4096) -> CycleFeatures:
+                   compression_deg=(-90.0, -30.0), smooth_deg=0.0, batch_size=4096
+                   ) -> CycleFeatures:
     """All per-cycle features of traces [..., n] in one compiled pass (what `jaxengine analyze`
     and the speed benchmark run), processed `batch_size` cycles at a time to bound memory.
 
     `peg`: None (the trace is absolute already), "polytropic" (`pegging_offset` on
     `pegging_window_deg`, default -100..-65 deg) or "intake" (`peg_intake` to
-    `intake_pressure_pa` on -190..-170 deg by default).
+    `intake_pressure_pa` on -190..-170 deg by default). `smooth_deg` > 0 applies a CASMA of
+    that width (uniform grid) before the peak, rise-rate and MFB features (noisy measured traces);
+    IMEP always uses the raw trace.
 
     !!! example
         ```python
@@ -130,8 +136,13 @@ def cycle_features(pressure_pa, volume_m3, crank_angle_deg, *, peg=None, intake_
     p_int = jnp.asarray(0.0 if intake_pressure_pa is None else intake_pressure_pa, p.dtype)
     n_peg = None if polytropic_index is None else jnp.asarray(polytropic_index, p.dtype)
     n = t.shape[0]
+    smooth = 0
+    if smooth_deg:
+        check_angles(t, uniform=True)
+        smooth = int(round(float(smooth_deg) / float(t[1] - t[0]) / 2.0))
     spans = ((0, n), (0, n))
     if is_concrete(t):
         spans = (static_span(t, peg_window) if peg else (0, n), static_span(t, region))
     return _features(p, v, t, p_int, n_peg, peg=peg, peg_window=peg_window, region=region,
-                     compression=compression, batch_size=int(batch_size), spans=spans)
+                     compression=compression, batch_size=int(batch_size), spans=spans,
+                     smooth=smooth)

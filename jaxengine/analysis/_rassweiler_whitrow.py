@@ -111,18 +111,15 @@ def _rw(p, v, theta, region, compression, margin, expansion_len, iterations, mis
         cum = jnp.concatenate([jnp.zeros_like(dq[..., :1]), jnp.cumsum(dq, axis=-1)], axis=-1)
         return dq, cum
 
+    inside = (theta >= lo) & (theta <= hi) & (theta > compression[0])
+    big = jnp.asarray(jnp.finfo(dtype).max, dtype)
+
     def soc_eoc(dq, cum):
-        # Peak burn rate, then the last minimum of the cumulative rise before it (SOC) and its
-        # maximum after it (EOC).
-        ipk = jnp.argmax(jnp.where(step_in & (tm > compression[0]), dq, -jnp.inf), axis=-1)
-        tpk = tm[ipk]
-        inside = (theta >= lo) & (theta <= hi)
-        before = inside & (theta <= tpk[..., None])
-        after = inside & (theta >= tpk[..., None])
-        # Ties go to the latest minimum / earliest maximum.
-        big = jnp.asarray(jnp.finfo(dtype).max, dtype)
+        # EOC: the global maximum of the cumulative combustion rise (robust to noise spikes in
+        # the rate); SOC: the last minimum before it (ties go to the later sample).
+        ieoc = jnp.argmax(jnp.where(inside, cum, -big), axis=-1)
+        before = inside & (theta <= theta[ieoc][..., None])
         isoc = theta.shape[0] - 1 - jnp.argmin(jnp.where(before, cum, big)[..., ::-1], axis=-1)
-        ieoc = jnp.argmax(jnp.where(after, cum, -big), axis=-1)
         return isoc, ieoc
 
     comp_lo, comp_hi = compression

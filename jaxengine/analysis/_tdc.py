@@ -94,22 +94,24 @@ def _residual(p, v, theta, mask, d_deg, dvc, h_deg, t_start, bore, vc, fit_cr):
     if not fit_cr:
         return rss, None
     coef = jax.scipy.linalg.solve_triangular(rmat, qty[..., None], lower=False)[..., 0]
-    dvc_coef = coef[..., 3] / scale[..., 0, 3] * ys_scale[..., 0]
+    dvc_coef = coef[..., -2] / scale[..., 0, -2] * ys_scale[..., 0]
     return rss, dvc_coef
 
 
 def _search(fun, lo, hi, n):
-    """Minimise fun over [lo, hi] (per cycle) on a grid, refined by a parabola."""
+    """Minimise fun over [lo, hi] (per cycle) on a grid, refined by a parabola; NaN where the
+    minimum sits on the edge of the grid (no interior minimum: the model does not fit)."""
     grid = jnp.linspace(0.0, 1.0, n)
     ds = lo[None] + (hi - lo)[None] * grid.reshape((n,) + (1,) * lo.ndim)
     rss = jax.lax.map(fun, ds)  # [n, ...]
-    k = jnp.clip(jnp.argmin(rss, axis=0), 1, n - 2)
+    kraw = jnp.argmin(rss, axis=0)
+    k = jnp.clip(kraw, 1, n - 2)
     r0, r1, r2 = (jnp.take_along_axis(rss, (k + j)[None], axis=0)[0] for j in (-1, 0, 1))
     step = (hi - lo) / (n - 1)
     den = r0 - 2 * r1 + r2
     frac = jnp.where(den > 0, 0.5 * (r0 - r2) / jnp.where(den > 0, den, 1.0), 0.0)
     best = jnp.take_along_axis(ds, k[None], axis=0)[0]
-    return best + step * jnp.clip(frac, -1.0, 1.0)
+    return jnp.where(kraw == k, best + step * jnp.clip(frac, -1.0, 1.0), jnp.nan)
 
 
 @functools.partial(jax.jit, static_argnames=("search_deg", "fit_cr"))
@@ -128,7 +130,7 @@ def _tdc(p, v, theta, lo, hi, t_start, bore, search_deg, fit_cr):
     for _ in range(2 if fit_cr else 1):
         coarse = _search(lambda x: rss_at(x, dvc)[0], d - search_deg, d + search_deg,
                          int(round(2 * search_deg / 0.2)) + 1)
-        d = _search(lambda x: rss_at(x, dvc)[0], coarse - 0.24, coarse + 0.24, 25)
+        d = _search(lambda x: rss_at(x, dvc)[0], coarse - 0.3, coarse + 0.3, 31)
         if fit_cr:
             # hrr(V_rec) = hrr(V_true) - dVc * dhrr/dVc: the coefficient is minus the correction.
             dvc = dvc - rss_at(d, dvc)[1]
