@@ -73,6 +73,7 @@ def test_tooth_edges_speed_matches_exact_and_is_differentiable():
     w0 = rpm * np.pi / 30
     grid = jnp.arange(-360.0, 360.0, 1.0)
 
+    @jax.jit
     def speeds(a):
         th = jnp.deg2rad(grid + 360.0)
         ang = jnp.stack([grid, grid + 720.0])

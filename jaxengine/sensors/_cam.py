@@ -62,6 +62,11 @@ class EnginePhase(eqx.Module):
     revolution_in_cycle: np.ndarray = eqx.field(converter=np.asarray)
 
 
+@eqx.filter_jit
+def _cam_edges(fields, edges, n_lead):
+    return vmap_leading(lambda a, t, w, d: times_at_angles(a, t, w, d, edges), n_lead)(*fields)
+
+
 def cam_sensor(
     res,
     cam: CamWheel | None = None,
@@ -88,9 +93,7 @@ def cam_sensor(
     fields = _res_fields(res)
     n_lead = fields[0].ndim - 2
     edges = jnp.asarray(cam.edge_deg, fields[0].dtype)
-    t_rel, valid = vmap_leading(lambda a, t, w, d: times_at_angles(a, t, w, d, edges), n_lead)(
-        *fields
-    )
+    t_rel, valid = _cam_edges(fields, edges, n_lead)
     t, keep = finish_edge_times(
         t_rel, valid, fields[3], timer_hz=timer_hz, jitter_s=jitter_s, key=key
     )

@@ -80,7 +80,8 @@ def optical_encoder(res, *, resolution_deg: float = 1.0, offset_deg=0.0) -> Enco
         enc.speed.shape                                     # (2, 7200)
         ```
     """
-    return _encoder(_res_fields(res), _lines(resolution_deg), offset_deg)
+    fields = _res_fields(res)
+    return _encoder(fields, _lines(resolution_deg), jnp.asarray(offset_deg, fields[0].dtype))
 
 
 def encoder_times(
@@ -108,7 +109,8 @@ def encoder_times(
     pattern = _lines(resolution_deg)
     fields = _res_fields(res)
     n_lead = fields[0].ndim - 2
-    enc = vmap_leading(lambda *f: _encoder(f, pattern, offset_deg), n_lead)(*fields)
+    off = jnp.asarray(offset_deg, fields[0].dtype)
+    enc = vmap_leading(lambda *f: _encoder(f, pattern, off), n_lead)(*fields)
     t, keep = finish_edge_times(
         enc.time_rel_s, enc.valid, fields[3], timer_hz=timer_hz, jitter_s=jitter_s, key=key
     )

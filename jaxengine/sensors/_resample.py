@@ -135,6 +135,9 @@ def from_cylinder1_axis(signal, cylinder_phase_deg, step_deg: float):
     return signal[cyc, cyl, src[None]]
 
 
+_to_cyl1_jit = jax.jit(to_cylinder1_axis, static_argnums=2)
+
+
 def resample_to_time(
     res,
     signal,
@@ -180,7 +183,7 @@ def resample_to_time(
         raise ValueError(f"rate_hz must be positive (Hz), got {rate_hz}.")
     if signal.ndim == 3 and (own_axis is None or own_axis):
         n_s = signal.shape[-1]
-        signal = to_cylinder1_axis(signal, res.cylinder_phase_deg, 720.0 / n_s)
+        signal = _to_cyl1_jit(signal, jnp.asarray(res.cylinder_phase_deg), 720.0 / n_s)
     if signal.shape[0] != time.shape[0] or signal.shape[-1] != time.shape[-1]:
         raise ValueError(
             f"signal has shape {signal.shape}; res.time is {time.shape}: give [C, S] or [C, N, S] "

@@ -78,16 +78,16 @@ def _thermal_shock_state(temp1, time, dur, tr):
     dt = jnp.diff(jnp.concatenate([prev_end, time], 1), axis=1).reshape(-1)  # [C*S]
     a = jnp.exp(-dt / tr.thermal_shock_tau_s)
 
-    def compose(x, y):
-        return x[0] * y[0], y[0] * x[1] + y[1]
+    # y_n = a_n y_{n-1} + (1 - a_n) u_n (exact for u held over each step), started at the first
+    # cycle's mean (a sensor already warm).
+    def step(y, au):
+        a_n, u_n = au
+        y = a_n * y + (1.0 - a_n) * u_n
+        return y, y
 
-    # y_n = a_n y_{n-1} + (1 - a_n) u_n (exact for u held over each step), as a linear scan
-    # started at the first cycle's mean (a sensor already warm).
-    aa, bb = jax.lax.associative_scan(
-        compose, (jnp.broadcast_to(a, u.shape), (1.0 - a) * u), axis=1
-    )
-    y0 = jnp.mean(u[:, :n_s], axis=1, keepdims=True)
-    y = aa * y0 + bb
+    y0 = jnp.mean(u[:, :n_s], axis=1)
+    _, y = jax.lax.scan(step, y0, (a, u.T))
+    y = y.T
     return jnp.moveaxis(y.reshape(n_cyl, n_cyc, n_s), 0, 1)
 
 
@@ -100,7 +100,6 @@ def _knock(tau, onset, amp, tr):
     return jnp.where(s >= 0.0, amp[:, :, None] * osc, 0.0)
 
 
-@eqx.filter_jit
 def _clean_on_grid(fields, pressure, temperature, phase, tr, key_off, key_knock):
     a, time, w, dur = fields
     n_cyc, n_cyl, n_s = pressure.shape
@@ -118,6 +117,26 @@ def _clean_on_grid(fields, pressure, temperature, phase, tr, key_off, key_knock)
     hit = jax.random.bernoulli(key_knock, tr.knock_probability, (n_cyc, n_cyl))
     amp = tr.knock_amplitude_pa * hit.astype(p1.dtype)
     return meas, onset, amp
+
+
+@eqx.filter_jit
+def _per_angle(fields, pressure, temperature, phase, tr, key, stride):
+    k_off, k_knock, k_noise = jax.random.split(key, 3)
+    meas, onset, amp = _clean_on_grid(fields, pressure, temperature, phase, tr, k_off, k_knock)
+    step = 720.0 / pressure.shape[-1]
+    knock = _knock(fields[1], onset, amp, tr)  # at the grid times, cylinder 1's axis
+    own = from_cylinder1_axis(meas + knock, phase, step)[..., ::stride]
+    return own + tr.noise_pa * jax.random.normal(k_noise, own.shape, own.dtype)
+
+
+@eqx.filter_jit
+def _in_time(fields, pressure, temperature, phase, tr, key, first, tau, valid, n):
+    k_off, k_knock, k_noise = jax.random.split(key, 3)
+    meas, onset, amp = _clean_on_grid(fields, pressure, temperature, phase, tr, k_off, k_knock)
+    vals = grid_to_time(fields[1], fields[3], meas, first, tau, valid, n)  # [N, n]
+    knock = _knock(tau, onset, amp, tr)  # [C, N, K]
+    vals = vals + scatter_samples(jnp.moveaxis(knock, 1, 0), first, valid, n)
+    return vals + tr.noise_pa * jax.random.normal(k_noise, vals.shape, vals.dtype)
 
 
 def pressure_transducer(
@@ -166,16 +185,12 @@ def pressure_transducer(
         raise ValueError(
             "thermal_shock_pa needs res.temperature (gas temperature, K); set thermal_shock_pa=0.0."
         )
-    temperature = jnp.asarray(temperature) if shock_on else None
-    k_off, k_knock, k_noise = jax.random.split(key, 3)
+    # Pass the temperature whenever there is one (a zero shock costs a scan, not a recompile).
+    temperature = None if temperature is None else jnp.asarray(temperature)
     phase = jnp.asarray(res.cylinder_phase_deg)
-    meas, onset, amp = _clean_on_grid(fields, pressure, temperature, phase, tr, k_off, k_knock)
-    n_cyc, n_cyl, n_s = pressure.shape
+    n_s = pressure.shape[-1]
     step = 720.0 / n_s
-    time = fields[1]
     if rate_hz is None:
-        knock = _knock(time, onset, amp, tr)  # at the grid times, cylinder 1's axis
-        own = from_cylinder1_axis(meas + knock, phase, step)
         stride = 1
         if resolution_deg is not None:
             stride = resolution_deg / step
@@ -185,15 +200,10 @@ def pressure_transducer(
                     f"({step} deg): simulate with output_step_deg={resolution_deg} or a divisor."
                 )
             stride = int(round(stride))
-        own = own[..., ::stride]
-        own = own + tr.noise_pa * jax.random.normal(k_noise, own.shape, own.dtype)
-        angles = jnp.asarray(res.crank_angle_deg)[::stride]
-        return AngleSignal(values=own, angle_deg=angles)
+        own = _per_angle(fields, pressure, temperature, phase, tr, key, stride)
+        return AngleSignal(values=own, angle_deg=jnp.asarray(res.crank_angle_deg)[::stride])
     if rate_hz <= 0:
         raise ValueError(f"rate_hz must be positive (Hz), got {rate_hz}.")
     first, tau, valid, n = sample_plan(fields[3], rate_hz, n_samples, None)
-    vals = grid_to_time(time, fields[3], meas, first, tau, valid, n)  # [N, n]
-    knock = _knock(tau, onset, amp, tr)  # [C, N, K]
-    vals = vals + scatter_samples(jnp.moveaxis(knock, 1, 0), first, valid, n)
-    vals = vals + tr.noise_pa * jax.random.normal(k_noise, vals.shape, vals.dtype)
+    vals = _in_time(fields, pressure, temperature, phase, tr, key, first, tau, valid, n)
     return UniformSignal(values=vals, start_s=0.0, rate_hz=float(rate_hz))

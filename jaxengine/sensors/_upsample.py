@@ -2,11 +2,18 @@
 
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ._interp import hermite, is_concrete, three_point_slopes
 from ._resample import UniformSignal
+
+
+@jax.jit
+def _eval(kt, w, i, h, u):
+    slopes = three_point_slopes(kt, w)
+    return hermite(w[i], w[i + 1], slopes[i] * h, slopes[i + 1] * h, u)
 
 
 def upsample_speed(
@@ -67,11 +74,8 @@ def upsample_speed(
         # in the speeds).
         i = np.clip(np.searchsorted(kt, tn, side="right") - 1, 0, kt.size - 2)
         h = kt[i + 1] - kt[i]
-        u = jnp.asarray((tn - kt[i]) / h)
-        slopes = three_point_slopes(jnp.asarray(kt - kt[0]), jnp.asarray(w))
-        wj = jnp.asarray(w)
-        hj = jnp.asarray(h)
-        vals = hermite(wj[i], wj[i + 1], slopes[i] * hj, slopes[i + 1] * hj, u)
+        vals = _eval(jnp.asarray(kt - kt[0]), jnp.asarray(w), jnp.asarray(i), jnp.asarray(h),
+                     jnp.asarray((tn - kt[i]) / h))
         return UniformSignal(values=vals, start_s=t0, rate_hz=float(rate_hz))
     # Traced: times relative to a reference the caller keeps; all in the input dtype.
     if n_samples is None:
