@@ -20,12 +20,16 @@ class Knock(eqx.Module):
 
 @functools.partial(jax.jit, static_argnames=("i0", "i1", "band_bins"))
 def _knock(p, step_deg, i0, i1, band_bins):
-    seg = p[..., i0:i1]
-    seg = seg - jnp.mean(seg, axis=-1, keepdims=True)
-    spec = jnp.fft.rfft(seg, axis=-1)
+    # Band-pass the whole record (a full cycle is periodic; the chord from the first to the last
+    # sample is removed first so a partial record does not leak its trend into the band), then
+    # read the oscillation inside the window.
+    n = p.shape[-1]
+    ramp = jnp.linspace(0.0, 1.0, n, dtype=p.dtype)
+    x = p - (p[..., :1] + (p[..., -1:] - p[..., :1]) * ramp)
+    spec = jnp.fft.rfft(x, axis=-1)
     k = jnp.arange(spec.shape[-1])
     keep = (k >= band_bins[0]) & (k <= band_bins[1])
-    osc = jnp.fft.irfft(jnp.where(keep, spec, 0.0), n=seg.shape[-1], axis=-1)
+    osc = jnp.fft.irfft(jnp.where(keep, spec, 0.0), n=n, axis=-1)[..., i0:i1]
     return Knock(mapo_pa=jnp.max(jnp.abs(osc), axis=-1),
                  ipo_pa_deg=jnp.sum(jnp.abs(osc), axis=-1) * step_deg)
 
@@ -33,7 +37,7 @@ def _knock(p, step_deg, i0, i1, band_bins):
 def knock(pressure_pa, crank_angle_deg, *, speed_rpm, band_hz=(5e3, 20e3),
           window_deg=(0.0, 60.0)) -> Knock:
     """Knock indicator of each cycle: MAPO and IPO of the pressure band-passed to `band_hz` (an
-    FFT brick-wall filter over `window_deg`, deg after firing TDC). The sampling rate follows from
+    FFT brick-wall filter of the record, read on `window_deg`, deg after firing TDC). The sampling rate follows from
     the crank-angle step and `speed_rpm` (rev/min, a number: one speed per call); the band is cut
     at the Nyquist frequency and must keep at least one bin.
 
@@ -52,7 +56,7 @@ def knock(pressure_pa, crank_angle_deg, *, speed_rpm, band_hz=(5e3, 20e3),
     i1 = int(jnp.searchsorted(tn, hi, side="right"))
     step = float(t[1] - t[0])
     fs = 6.0 * float(speed_rpm) / step  # samples/s
-    n = i1 - i0
+    n = t.shape[0]
     df = fs / n
     b0 = int(jnp.ceil(band_hz[0] / df))
     b1 = int(min(jnp.floor(band_hz[1] / df), n // 2))

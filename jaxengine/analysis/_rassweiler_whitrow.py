@@ -207,11 +207,11 @@ def rassweiler_whitrow(pressure_pa, volume_m3, crank_angle_deg, *, region_deg=(-
     if is_concrete(t):  # clip the default region to partial records (IVC..EVO)
         region = (max(region[0], float(t[0])), min(region[1], float(t[-1])))
     region = check_window(t, region, "region_deg", min_samples=20)
-    compression = (max(float(compression_deg[0]), region[0]), float(compression_deg[1]))
-    compression = check_window(t, compression, "compression_deg", min_samples=4)
     if region[1] - region[0] < 60.0:
         raise ValueError(f"region_deg covers {region[0]}..{region[1]} deg of data; R&W needs the "
                          "compression, the combustion and part of the expansion (>= 60 deg)")
+    compression = (max(float(compression_deg[0]), region[0]), float(compression_deg[1]))
+    compression = check_window(t, compression, "compression_deg", min_samples=4)
     return _rw(p, v, t, region, compression, float(margin_deg), float(expansion_deg),
                int(iterations), float(misfire_threshold), span=static_span(t, region))
 

@@ -50,8 +50,8 @@ def _fit(mfb, theta, a, iterations):
         return (_wiebe(theta, prm[0], prm[1], prm[2], a) - y) * w
 
     def gn(prm, y, w):
-        lam = jnp.asarray(1e-3, dtype)
-        for _ in range(iterations):  # Levenberg-Marquardt with a fixed damping schedule
+        def body(_, state):  # Levenberg-Marquardt with a fixed number of steps
+            prm, lam = state
             r = residual(prm, y, w)
             jac = jax.jacfwd(residual)(prm, y, w)
             jtj = jac.T @ jac
@@ -60,9 +60,9 @@ def _fit(mfb, theta, a, iterations):
             new = prm + step
             new = new.at[1].set(jnp.maximum(new[1], 1.0)).at[2].set(jnp.clip(new[2], -0.5, 8.0))
             better = jnp.sum(residual(new, y, w) ** 2) < jnp.sum(r**2)
-            prm = jnp.where(better, new, prm)
-            lam = jnp.where(better, lam * 0.3, lam * 10.0)
-        return prm
+            return jnp.where(better, new, prm), jnp.where(better, lam * 0.3, lam * 10.0)
+
+        return jax.lax.fori_loop(0, iterations, body, (prm, jnp.asarray(1e-3, dtype)))[0]
 
     flat_p = params.reshape(-1, 3)
     flat_y = mfb.reshape(-1, mfb.shape[-1])
