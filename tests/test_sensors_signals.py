@@ -162,3 +162,31 @@ def test_readme_sensor_examples_run():
               and n[0].islower()]
     missing = [n for n in public if f"{n}(" not in code]
     assert not missing, missing
+
+
+def test_draws_do_not_depend_on_batch_or_cycle_count():
+    rs = [synthetic_result(r, ripple=0.1, n_cycles=3) for r in (900.0, 2500.0)]
+    batch = jax.tree.map(lambda *x: jax.numpy.stack(x), *rs)
+    keys = jax.random.split(jax.random.key(7), 2)
+    wheel = je.sensors.ToothedWheel("60-2")
+    tb = je.sensors.toothed_wheel(batch, wheel, timer_hz=None, jitter_s=1e-6, key=keys)
+    t1 = je.sensors.toothed_wheel(rs[1], wheel, timer_hz=None, jitter_s=1e-6, key=keys[1]).tooth_time
+    np.testing.assert_array_equal(tb.tooth_time[1], t1)
+    # Fewer cycles: the common cycles draw the same jitter.
+    short = synthetic_result(2500.0, ripple=0.1, n_cycles=2)
+    t2 = je.sensors.toothed_wheel(short, wheel, timer_hz=None, jitter_s=1e-6, key=keys[1]).tooth_time
+    e1 = je.sensors.toothed_wheel(rs[1], wheel, timer_hz=None).tooth_time
+    e2 = je.sensors.toothed_wheel(short, wheel, timer_hz=None).tooth_time
+    n = t2.size - 1  # the short record's last edge sits at its end
+    np.testing.assert_allclose((t2 - e2)[:n], (t1 - e1)[:n], rtol=0, atol=1e-12)
+    assert np.std(t1 - e1) > 0.5e-6
+    # Transducer noise under vmap with one key per op equals the single-op call.
+    tr = je.sensors.PressureTransducer(noise_pa=1e3, offset_std_pa=1e4)
+    vm = jax.vmap(lambda r, k: je.sensors.pressure_transducer(r, tr, key=k).values)(batch, keys)
+    one = je.sensors.pressure_transducer(rs[1], tr, key=keys[1]).values
+    np.testing.assert_allclose(np.asarray(vm[1]), np.asarray(one), rtol=1e-12)
+    # Under vmap the time-mode sample count is a shape: give n_samples.
+    vt = jax.vmap(lambda r: je.sensors.resample_to_time(r, "omega", rate_hz=20000.0,
+                                                        n_samples=1000).values)(batch)
+    ct = je.sensors.resample_to_time(rs[0], "omega", rate_hz=20000.0, n_samples=1000).values
+    np.testing.assert_allclose(np.asarray(vt[0]), np.asarray(ct), rtol=1e-6)

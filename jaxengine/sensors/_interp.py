@@ -72,3 +72,36 @@ def vmap_leading(fn, n_lead: int):
     for _ in range(n_lead):
         fn = jax.vmap(fn)
     return fn
+
+
+def cycle_normal(key, n_cycles: int, shape, dtype=None):
+    """Standard normal draws [n_cycles, *shape], cycle c from fold_in(key, c): a cycle's draws do
+    not depend on how many cycles (or operating points) are simulated."""
+    dtype = dtype or jnp.result_type(float)
+    keys = jax.vmap(lambda c: jax.random.fold_in(key, c))(jnp.arange(n_cycles))
+    return jax.vmap(lambda k: jax.random.normal(k, shape, dtype))(keys)
+
+
+def cycle_uniform(key, n_cycles: int, shape, dtype=None):
+    """Uniform [0, 1) draws [n_cycles, *shape], per cycle as `cycle_normal`."""
+    dtype = dtype or jnp.result_type(float)
+    keys = jax.vmap(lambda c: jax.random.fold_in(key, c))(jnp.arange(n_cycles))
+    return jax.vmap(lambda k: jax.random.uniform(k, shape, dtype))(keys)
+
+
+def per_op_keys(key, lead_shape):
+    """One key per operating point of a batch with leading shape `lead_shape`.
+
+    `key` is a single key (each op gets fold_in(key, flat index)) or already an array of keys of
+    that shape (one per operating point: results independent of batching).
+    """
+    key = jnp.asarray(key)
+    if key.shape == tuple(lead_shape):
+        return key
+    if key.shape != ():
+        raise ValueError(
+            f"key has shape {key.shape}; give one key, or one per operating point {tuple(lead_shape)}."
+        )
+    n = int(np.prod(lead_shape)) if lead_shape else 1
+    keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(n))
+    return keys.reshape(tuple(lead_shape))

@@ -59,7 +59,13 @@ def sample_plan(cycle_duration_s, rate_hz: float, n_samples: int | None, per_cyc
     d = cycle_duration_s
     n_cyc = d.shape[0]
     if per_cycle is None:
-        per_cycle = int(math.ceil(2.0 * n_samples / n_cyc)) + 2
+        # Any cycle may hold every sample; fine for small records, else ask for the bound.
+        if n_cyc * n_samples > 2**22:
+            raise ValueError(
+                "samples_per_cycle must be given under jit/vmap for a long record: the most "
+                "samples one cycle holds, ceil(rate_hz * longest cycle duration) + 1."
+            )
+        per_cycle = n_samples
     starts = jnp.concatenate([jnp.zeros(1, d.dtype), jnp.cumsum(d)[:-1]])
     first = jnp.ceil(starts * rate_hz).astype(jnp.int32)
     j = jnp.arange(per_cycle)
@@ -156,8 +162,8 @@ def resample_to_time(
     - `rate_hz`: sample rate (Hz), e.g. 51200.0.
     - `n_samples`: number of samples from t = 0 (static; default: the whole record).
     - `own_axis`: whether a [C, N, S] signal is on each cylinder's own axis (default True for 3-D).
-    - `samples_per_cycle`: static bound on samples per cycle, needed only under jit/vmap
-      (default twice the mean).
+    - `samples_per_cycle`: static bound on the samples one cycle holds; under jit/vmap it
+      defaults to `n_samples` (fine for small records) and must be given for long ones.
 
     Cubic Hermite with three-point slopes in time; float64 sample times for concrete input, so a
     long record keeps sub-microsecond timing. The grid must resolve what is resampled (pressure at

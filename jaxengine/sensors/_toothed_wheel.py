@@ -15,7 +15,14 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from ._interp import cycle_starts_f64, hermite, pad_cycles, vmap_leading
+from ._interp import (
+    cycle_normal,
+    cycle_starts_f64,
+    hermite,
+    pad_cycles,
+    per_op_keys,
+    vmap_leading,
+)
 from ._pattern import WheelPattern, wheel_pattern
 
 
@@ -221,7 +228,10 @@ def finish_edge_times(time_rel_s, valid, cycle_duration_s, *, timer_hz, jitter_s
     if jitter_s:
         if key is None:
             raise ValueError("jitter_s > 0 needs an explicit key=jax.random.key(...).")
-        t = t + float(jitter_s) * np.asarray(jax.random.normal(key, t.shape), dtype=np.float64)
+        lead, (n_cyc, n_e) = t_rel.shape[:-2], t_rel.shape[-2:]
+        keys = per_op_keys(key, lead)
+        draw = vmap_leading(lambda k: cycle_normal(k, n_cyc, (n_e,)), len(lead))(keys)
+        t = t + float(jitter_s) * np.asarray(draw, dtype=np.float64).reshape(t.shape)
     if timer_hz:
         # A free-running timer started with the record captures the last tick before the edge.
         t = np.floor(t * float(timer_hz)) / float(timer_hz)
@@ -245,7 +255,9 @@ def toothed_wheel(
     - `wheel`: a [`jaxengine.sensors.ToothedWheel`][] (pattern, offset, pitch errors); default 60-2.
     - `timer_hz`: capture timer frequency (Hz); edge times are floored to its ticks. None: exact.
     - `jitter_s`: standard deviation of Gaussian edge jitter (s), drawn from `key`.
-    - `key`: a `jax.random.key`, needed when `jitter_s > 0`.
+    - `key`: a `jax.random.key`, needed when `jitter_s > 0`; for a batch, one key per operating
+      point (or one key, folded with each op's flat index). Cycle c draws from fold_in(key, c), so
+      draws do not depend on the batch size or the number of cycles.
 
     Edges outside the recorded angle range are dropped (for a batch: those outside in every
     member; the rest read NaN).

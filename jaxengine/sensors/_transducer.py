@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from ._interp import cycle_normal, cycle_uniform
 from ._resample import (
     from_cylinder1_axis,
     grid_to_time,
@@ -109,12 +110,12 @@ def _clean_on_grid(fields, pressure, temperature, phase, tr, key_off, key_knock)
     if temperature is not None:
         t1 = to_cylinder1_axis(temperature, phase, step)
         meas = meas - tr.gain * tr.thermal_shock_pa * _thermal_shock_state(t1, time, dur, tr)
-    off = tr.offset_pa + tr.offset_std_pa * jax.random.normal(key_off, (n_cyc, n_cyl), p1.dtype)
+    off = tr.offset_pa + tr.offset_std_pa * cycle_normal(key_off, n_cyc, (n_cyl,), p1.dtype)
     meas = meas + off[:, :, None]
     # Knock onset on cylinder 1's axis, timed on the sensor mass's angle-time relation.
     on1 = (tr.knock_onset_deg + phase + 360.0) % 720.0 - 360.0  # [N]
     onset, _ = times_at_angles(a, time, w, dur, on1)  # [C, N]
-    hit = jax.random.bernoulli(key_knock, tr.knock_probability, (n_cyc, n_cyl))
+    hit = cycle_uniform(key_knock, n_cyc, (n_cyl,), p1.dtype) < tr.knock_probability
     amp = tr.knock_amplitude_pa * hit.astype(p1.dtype)
     return meas, onset, amp
 
@@ -126,7 +127,7 @@ def _per_angle(fields, pressure, temperature, phase, tr, key, stride):
     step = 720.0 / pressure.shape[-1]
     knock = _knock(fields[1], onset, amp, tr)  # at the grid times, cylinder 1's axis
     own = from_cylinder1_axis(meas + knock, phase, step)[..., ::stride]
-    return own + tr.noise_pa * jax.random.normal(k_noise, own.shape, own.dtype)
+    return own + tr.noise_pa * cycle_normal(k_noise, own.shape[0], own.shape[1:], own.dtype)
 
 
 @eqx.filter_jit
@@ -134,9 +135,9 @@ def _in_time(fields, pressure, temperature, phase, tr, key, first, tau, valid, n
     k_off, k_knock, k_noise = jax.random.split(key, 3)
     meas, onset, amp = _clean_on_grid(fields, pressure, temperature, phase, tr, k_off, k_knock)
     vals = grid_to_time(fields[1], fields[3], meas, first, tau, valid, n)  # [N, n]
-    knock = _knock(tau, onset, amp, tr)  # [C, N, K]
-    vals = vals + scatter_samples(jnp.moveaxis(knock, 1, 0), first, valid, n)
-    return vals + tr.noise_pa * jax.random.normal(k_noise, vals.shape, vals.dtype)
+    extra = _knock(tau, onset, amp, tr)  # [C, N, K]
+    extra = extra + tr.noise_pa * cycle_normal(k_noise, extra.shape[0], extra.shape[1:], vals.dtype)
+    return vals + scatter_samples(jnp.moveaxis(extra, 1, 0), first, valid, n)
 
 
 def pressure_transducer(
@@ -147,6 +148,7 @@ def pressure_transducer(
     rate_hz: float | None = None,
     n_samples: int | None = None,
     resolution_deg: float | None = None,
+    samples_per_cycle: int | None = None,
 ):
     """What an indicating system records from each cylinder's pressure transducer.
 
@@ -155,9 +157,11 @@ def pressure_transducer(
       `cylinder_phase_deg`, `sensor_angle_deg`, `omega`, and `temperature` [C, N, S] (K) when the
       thermal shock is on.
     - `transducer`: a [`jaxengine.sensors.PressureTransducer`][] (default: ideal).
-    - `key`: a `jax.random.key` for offsets, knock occurrence and noise.
+    - `key`: a `jax.random.key` for offsets, knock occurrence and noise; cycle c draws from
+      fold_in(key, c), so draws do not depend on the number of cycles (vmap with one key per op).
     - `rate_hz`: sample in time at this rate (Hz, e.g. 51200.0); None samples per crank angle.
     - `n_samples`: number of time samples from t = 0 (static; default the whole record).
+    - `samples_per_cycle`: time mode under jit/vmap: see [`jaxengine.sensors.resample_to_time`][].
     - `resolution_deg`: angle-mode sample step (deg), a multiple of the result's output step
       (finer sampling needs a finer `output_step_deg` in the simulation).
 
@@ -204,6 +208,6 @@ def pressure_transducer(
         return AngleSignal(values=own, angle_deg=jnp.asarray(res.crank_angle_deg)[::stride])
     if rate_hz <= 0:
         raise ValueError(f"rate_hz must be positive (Hz), got {rate_hz}.")
-    first, tau, valid, n = sample_plan(fields[3], rate_hz, n_samples, None)
+    first, tau, valid, n = sample_plan(fields[3], rate_hz, n_samples, samples_per_cycle)
     vals = _in_time(fields, pressure, temperature, phase, tr, key, first, tau, valid, n)
     return UniformSignal(values=vals, start_s=0.0, rate_hz=float(rate_hz))
