@@ -152,6 +152,17 @@ def _select(previous_flag, w_prev: Wiebe, w_cur: Wiebe) -> Wiebe:
 def vector_field(spec, flags: Flags, cond: Conditions, cyc: CycleInputs, ang: AngleTerms,
                  y: EngineState) -> EngineState:
     """d(state)/d(phi), phi the load-mass angle in radians."""
+    return vector_field_and_stiffness(spec, flags, cond, cyc, ang, y)[0]
+
+
+def vector_field_and_stiffness(spec, flags, cond, cyc, ang, y):
+    """d(state)/d(phi) and the cylinders' gas-exchange stiffness d(dm/dphi)/dm [n_cyl] (1/rad).
+
+    With a valve wide open at low speed the cylinder pressure relaxes to the manifold's in a
+    small fraction of a degree; the fixed-step solver treats that mode linearly implicitly, with
+    d(mdot)/d(dp) estimated by the secant mdot/|dp| (within a factor 2 of the derivative, which
+    keeps the W-method stable) and dp/dm = gamma R T / V.
+    """
     gas = spec.gas
     g = spec.geometry
     cyl = y.cylinders
@@ -204,9 +215,12 @@ def vector_field(spec, flags: Flags, cond: Conditions, cyc: CycleInputs, ang: An
         enthalpy_in = in_i * cond.intake_enthalpy + in_e * cond.exhaust_enthalpy
         enthalpy_out = mass_out * h
         burned_in = in_e  # intake gas is fresh, exhaust backflow is burned (f = 1)
+        conductance = mi / jnp.maximum(jnp.abs(p_im - p), 1.0) + me / jnp.maximum(
+            jnp.abs(p_em - p), 1.0)
+        stiffness = -gamma * R * T / volume * conductance * inv_omega
     else:
         zero = jnp.zeros_like(m)
-        mass_in = mass_out = enthalpy_in = enthalpy_out = burned_in = zero
+        mass_in = mass_out = enthalpy_in = enthalpy_out = burned_in = stiffness = zero
 
     # --- combustion ---------------------------------------------------------------------------
     fuel_in = jnp.zeros_like(m)
@@ -280,7 +294,7 @@ def vector_field(spec, flags: Flags, cond: Conditions, cyc: CycleInputs, ang: An
         damper_work=jnp.sum(damper * crank.omega) * inv_omega,
         gas_work_abs=jnp.sum(jnp.abs(gas_torque_c * omega_c)) * inv_omega,
     )
-    return EngineState(cylinders=d_cyl, crank=d_crank)
+    return EngineState(cylinders=d_cyl, crank=d_crank), stiffness
 
 
 def crank_inertia(spec, cond: Conditions, cyc: CycleInputs, ang: AngleTerms, y: EngineState):

@@ -280,8 +280,12 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, solver, static: _S
         if pattern is not None:
             w_cur = eqx.tree_at(lambda t: t.burn_limit, w_cur, jnp.minimum(w_cur.burn_limit,
                                                                            pattern))
-        end_prev = jnp.minimum(evo, burn_end_deg(w_prev, spec.combustion.wiebe_a))
-        end_cur = jnp.minimum(evo, burn_end_deg(w_cur, spec.combustion.wiebe_a))
+        # The hazard stops at EVO, at the burn limit, or at u = 1.5 where 1 - x_b = 1e-10: past
+        # that it only grows (a (m+1) u^m / duration) and would make the step unstable.
+        end_prev = jnp.minimum(jnp.minimum(evo, burn_end_deg(w_prev, spec.combustion.wiebe_a)),
+                               w_prev.start_deg + 1.5 * w_prev.duration_deg)
+        end_cur = jnp.minimum(jnp.minimum(evo, burn_end_deg(w_cur, spec.combustion.wiebe_a)),
+                              w_cur.start_deg + 1.5 * w_cur.duration_deg)
         cyc = CycleInputs(w_prev, w_cur, end_prev, end_cur, friction_torque, load_torque,
                           dyno_inertia)
         y0 = _reset_integrals(y)

@@ -5,8 +5,9 @@ gamma = 1/2, order 2 for any Jacobian approximation):
 
     W k1 = h f(y_n),    W k2 = h f(y_n + k1) - h J k1,    y_{n+1} = y_n + (k1 + k2) / 2,
 
-with W = I - (h/2) J and J the Jacobian of the *linear torsional* part only (springs, dampers,
-twist kinematics, current inertias, 1/omega frozen). On the thermodynamic states J = 0 and the
+with W = I - (h/2) J and J the Jacobian of the *linear torsional* part (springs, dampers,
+twist kinematics, current inertias, 1/omega frozen) plus the diagonal gas-exchange stiffness of
+each cylinder's mass (pressure equalisation through an open valve, see `_dynamics`). On the thermodynamic states J = 0 and the
 scheme is Heun's method; on the crank train it is the trapezoidal rule, A-stable and free of
 numerical damping, so the stiff torsional modes (kHz, DESIGN.md) neither blow up at 600 rpm nor
 leak energy. W reduces to one symmetric tridiagonal solve per stage (Thomas, unrolled).
@@ -19,7 +20,7 @@ import jax
 import jax.numpy as jnp
 
 from ._crank import chain_apply, chain_diagonals, solve_tridiagonal
-from ._dynamics import crank_inertia, vector_field
+from ._dynamics import crank_inertia, vector_field_and_stiffness
 
 
 class AbstractEngineSolver(eqx.Module):
@@ -48,13 +49,21 @@ class LinearlyImplicitTrapezoid(AbstractEngineSolver):
         diag = inertia + a * damp_d + a * a * stiff_d
         off = a * damp_o + a * a * stiff_o
 
+        f1, gas_stiff = vector_field_and_stiffness(spec, flags, cond, cyc, ang0, y)
+        # Only where Heun's method would be near its stability limit (|h J| > 1): elsewhere the
+        # explicit scheme is the more accurate one (W-methods allow any J, so this is legal).
+        gas_stiff = jnp.where(h * gas_stiff < -1.0, gas_stiff, 0.0)
+        mass_factor = 1.0 / (1.0 - 0.5 * h * gas_stiff)
+
         def solve_w(k):
             # (M + aC + a^2 K) k_w = M r_w - a K r_x ;  k_x = r_x + a P k_w
             r_x, r_w = k.crank.twist, k.crank.omega
             rhs = inertia * r_w - a * chain_apply(spec.crank.stiffness, r_x)
             k_w = solve_tridiagonal(diag, off, rhs)
             k_x = r_x + a * (k_w - k_w[ref])
-            return eqx.tree_at(lambda t: (t.crank.twist, t.crank.omega), k, (k_x, k_w))
+            k_m = k.cylinders.mass * mass_factor
+            return eqx.tree_at(lambda t: (t.crank.twist, t.crank.omega, t.cylinders.mass), k,
+                               (k_x, k_w, k_m))
 
         def apply_j(k):
             # J k on the crank block: (1/omega) [P k_w ; -M^-1 (K k_x + C k_w)]; zero elsewhere.
@@ -63,14 +72,14 @@ class LinearlyImplicitTrapezoid(AbstractEngineSolver):
                    + chain_apply(spec.crank.damping, k.crank.omega)) / inertia * inv_omega
             return jx, jw
 
-        f1 = vector_field(spec, flags, cond, cyc, ang0, y)
         k1 = solve_w(jax.tree_util.tree_map(lambda d: h * d, f1))
         y_mid = jax.tree_util.tree_map(jnp.add, y, k1)
-        f2 = vector_field(spec, flags, cond, cyc, ang1, y_mid)
+        f2, _ = vector_field_and_stiffness(spec, flags, cond, cyc, ang1, y_mid)
         r2 = jax.tree_util.tree_map(lambda d: h * d, f2)
         jx, jw = apply_j(k1)
-        r2 = eqx.tree_at(lambda t: (t.crank.twist, t.crank.omega), r2,
-                         (r2.crank.twist - h * jx, r2.crank.omega - h * jw))
+        r2 = eqx.tree_at(lambda t: (t.crank.twist, t.crank.omega, t.cylinders.mass), r2,
+                         (r2.crank.twist - h * jx, r2.crank.omega - h * jw,
+                          r2.cylinders.mass - h * gas_stiff * k1.cylinders.mass))
         k2 = solve_w(r2)
         return jax.tree_util.tree_map(lambda y0, a1, a2: y0 + 0.5 * (a1 + a2), y, k1, k2)
 
