@@ -212,3 +212,9 @@ def test_bad_input_raises_a_named_value_error(call, match):
     p, v = jnp.asarray(tr["pressure"]), jnp.asarray(tr["volume"])
     with pytest.raises(ValueError, match=match):
         call(p, v)
+
+
+def test_tdc_offset_constant_gamma_option(adiabatic):
+    p, v, _ = adiabatic
+    d = je.analysis.tdc_offset(p[:1], v, TH, gamma=1.35)
+    assert abs(float(d[0])) < 0.1

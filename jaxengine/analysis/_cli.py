@@ -134,6 +134,16 @@ def _analyze(path, csv, plot, json_path, bore_mm, stroke_mm, conrod_mm, cr, pin_
                 ("burn_10_90_deg", "10-90 deg", "{:.2f}"), ("tdc_offset_deg", "TDC off deg",
                                                              "{:+.2f}"),
                 ("polytropic_offset_bar", "peg off bar", "{:+.3f}")]
+    n_ops = len(rep["summary"])
+    for k, h in (("speed_rpm", "rpm"), ("intake_pressure_bar", "p_int bar"),
+                 ("spark_advance_deg", "SA deg")):
+        x = extra.get(k)
+        if x is not None and np.ndim(x) == 1 and len(x) == n_ops:
+            for row, val in zip(rep["summary"], x):
+                row[k] = float(val)
+            cols_out.insert(1, (k, h, "{:.4g}"))
+    if "skipped_ops" in extra:
+        notes.append(f"operating points {list(extra['skipped_ops'])} are not marked done: skipped")
     for _, h, _ in cols_out:
         table.add_column(h, justify="right")
     for row in rep["summary"]:

@@ -144,14 +144,21 @@ def read_hdf5(path):
             raise ValueError(f"{path}: dataset(s) {', '.join(missing)} not found; a jaxengine "
                              "run needs pressure, crank_angle_deg and volume")
         p = np.asarray(h5[keys["pressure"]], dtype=np.float64)
-        theta = np.asarray(h5[keys["crank_angle_deg"]], dtype=np.float64).reshape(-1)
+        theta = np.asarray(h5[keys["crank_angle_deg"]], dtype=np.float64)
         v = np.asarray(h5[keys["volume"]], dtype=np.float64)
+        done_key = _find(h5, "done")
+        done = None if done_key is None else np.asarray(h5[done_key]).astype(bool).reshape(-1)
         extra = {}
         for k in ("speed_rpm", "intake_pressure_bar", "spark_advance_deg", "mfb50_deg",
                   "imep_pa", "misfire"):
             key = _find(h5, k)
             if key is not None:
                 extra[k] = np.asarray(h5[key])
+    if theta.ndim == 2:  # one axis per operating point (jaxengine.io): they must agree
+        if np.ptp(theta, axis=0).max(initial=0.0) > 1e-9:
+            raise ValueError(f"{path}: crank_angle_deg differs between operating points")
+        theta = theta[0]
+    theta = theta.reshape(-1)
     n = theta.shape[0]
     if p.shape[-1] != n:
         raise ValueError(f"{path}: pressure has {p.shape[-1]} samples per trace but "
@@ -175,4 +182,14 @@ def read_hdf5(path):
     else:
         raise ValueError(f"{path}: volume shape {v.shape} does not match pressure {p.shape} "
                          "(expected [n_ops, n_cyl, n] or [n_cyl, n])")
+    if done is not None and done.shape[0] == n_ops and p.ndim == 4:
+        if not done.any():
+            raise ValueError(f"{path}: no operating point is marked done (an interrupted run?)")
+        if not done.all():
+            extra["skipped_ops"] = np.flatnonzero(~done)
+            keep = np.flatnonzero(done)
+            p, v = p[keep], v[keep]
+            extra = {k: (x[keep] if k != "skipped_ops" and np.ndim(x) and x.shape[0] == n_ops
+                         else x) for k, x in extra.items()}
+        extra["op_index"] = np.flatnonzero(done)
     return dict(pressure=p, volume=np.ascontiguousarray(v), crank_angle_deg=theta, **extra)

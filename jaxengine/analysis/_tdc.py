@@ -59,7 +59,7 @@ def _shift(y, s):
     return jnp.sum(gathered * w[..., None, :], axis=-1)
 
 
-def _residual(p, v, theta, mask, d_deg, dvc, h_deg, t_start, bore, vc, fit_cr):
+def _residual(p, v, theta, mask, d_deg, dvc, h_deg, t_start, bore, vc, fit_cr, gamma):
     """Residual sum of squares of the cumulative apparent heat release fit at trial offset d."""
     hr = jnp.deg2rad(h_deg)
     vs = _shift(v, d_deg / h_deg) + dvc[..., None]
@@ -69,7 +69,7 @@ def _residual(p, v, theta, mask, d_deg, dvc, h_deg, t_start, bore, vc, fit_cr):
     i0 = jnp.argmax(mask, axis=-1)
     pv0 = jnp.take_along_axis(pv, i0[..., None], axis=-1)
     t = t_start * pv / pv0
-    g = _gamma(t)
+    g = _gamma(t) if gamma is None else jnp.full_like(t, gamma)
     hrr = g / (g - 1) * p * dv + vs * dp / (g - 1)
     area = 2 * jnp.pi * bore**2 / 4 + 4 * (vs - vc) / bore
     heat = area * (p / 1e5) ** 0.8
@@ -84,7 +84,9 @@ def _residual(p, v, theta, mask, d_deg, dvc, h_deg, t_start, bore, vc, fit_cr):
     y = y * w
     scale = jnp.maximum(jnp.max(jnp.abs(x), axis=-2, keepdims=True), 1e-30)
     xs = x / scale
-    ys_scale = jnp.maximum(jnp.max(jnp.abs(y), axis=-1, keepdims=True), 1e-30)
+    # A scale that does not depend on the trial offset (p V ~ the energy scale of the window):
+    # normalising by the fitted signal itself would make every trial look equally bad.
+    ys_scale = jnp.max(p * v * w, axis=-1, keepdims=True)
     ys = y / ys_scale
     # QR least squares (batched); residual y - Q Q^T y.
     q, rmat = jnp.linalg.qr(xs)
@@ -114,8 +116,8 @@ def _search(fun, lo, hi, n):
     return jnp.where(kraw == k, best + step * jnp.clip(frac, -1.0, 1.0), jnp.nan)
 
 
-@functools.partial(jax.jit, static_argnames=("search_deg", "fit_cr"))
-def _tdc(p, v, theta, lo, hi, t_start, bore, search_deg, fit_cr):
+@functools.partial(jax.jit, static_argnames=("search_deg", "fit_cr", "gamma"))
+def _tdc(p, v, theta, lo, hi, t_start, bore, search_deg, fit_cr, gamma):
     v = jnp.broadcast_to(v, p.shape)
     h = theta[1] - theta[0]
     mask = (theta >= lo[..., None]) & (theta <= hi[..., None])
@@ -124,7 +126,7 @@ def _tdc(p, v, theta, lo, hi, t_start, bore, search_deg, fit_cr):
     dvc = jnp.zeros(batch, p.dtype)
 
     def rss_at(d, dvc):
-        return _residual(p, v, theta, mask, d, dvc, h, t_start, bore, vc, fit_cr)
+        return _residual(p, v, theta, mask, d, dvc, h, t_start, bore, vc, fit_cr, gamma)
 
     d = jnp.zeros(batch, p.dtype)
     for _ in range(2 if fit_cr else 1):
@@ -147,11 +149,14 @@ class TdcEstimate(eqx.Module):
 
 
 def tdc_estimate(pressure_pa, volume_m3, crank_angle_deg, *, window_deg=None, search_deg=3.0,
-                 t_start_k=380.0, bore_m=None, compression_ratio=False) -> TdcEstimate:
+                 t_start_k=380.0, bore_m=None, compression_ratio=False, gamma=None
+                 ) -> TdcEstimate:
     """TDC offset (and optionally the compression ratio) of each cycle; see `tdc_offset`.
 
     `compression_ratio=True` also fits a clearance-volume error (the linear term 1/(gamma-1) V dp
-    it leaves in the heat release) and returns the corrected CR = V_max / V_min.
+    it leaves in the heat release) and returns the corrected CR = V_max / V_min. `gamma` a
+    number replaces the gamma(T) gas model by a constant (fired estimates use the compression
+    only and are sensitive to a wrong gas model: about 1 deg for gamma(T) vs a constant 1.35).
 
     !!! example
         ```python
@@ -187,7 +192,8 @@ def tdc_estimate(pressure_pa, volume_m3, crank_angle_deg, *, window_deg=None, se
     else:
         bore = jnp.full(batch, bore_m, p.dtype)
     d, dvc = _tdc(p, vb, t, lo, hi, jnp.asarray(t_start_k, p.dtype), bore[..., None],
-                  float(search_deg), bool(compression_ratio))
+                  float(search_deg), bool(compression_ratio),
+                  None if gamma is None else float(gamma))
     if compression_ratio:
         cr = (jnp.max(vb, axis=-1) + dvc) / (jnp.min(vb, axis=-1) + dvc)
     else:
@@ -196,7 +202,7 @@ def tdc_estimate(pressure_pa, volume_m3, crank_angle_deg, *, window_deg=None, se
 
 
 def tdc_offset(pressure_pa, volume_m3, crank_angle_deg, *, window_deg=None, search_deg=3.0,
-               t_start_k=380.0, bore_m=None) -> Float[Array, "..."]:
+               t_start_k=380.0, bore_m=None, gamma=None) -> Float[Array, "..."]:
     """TDC offset delta (deg, [...]): `crank_angle_deg + delta` is the angle after true TDC, for a
     trace whose `volume_m3` was computed from the recorded angles.
 
@@ -216,4 +222,5 @@ def tdc_offset(pressure_pa, volume_m3, crank_angle_deg, *, window_deg=None, sear
         ```
     """
     return tdc_estimate(pressure_pa, volume_m3, crank_angle_deg, window_deg=window_deg,
-                        search_deg=search_deg, t_start_k=t_start_k, bore_m=bore_m).offset_deg
+                        search_deg=search_deg, t_start_k=t_start_k, bore_m=bore_m,
+                        gamma=gamma).offset_deg
