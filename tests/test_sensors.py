@@ -1,4 +1,4 @@
-"""Toothed wheel, decoding, per-tooth speed, up-sampling and pitch-error learning (issue 3, item 1)."""
+"""Toothed wheel, decoding, per-tooth speed, up-sampling, pitch-error learning (issue 3, item 1)."""
 
 import jax
 import jax.numpy as jnp
@@ -22,11 +22,14 @@ def test_constant_speed_tooth_times_are_exact(rpm):
     exact = _exact(tt, rpm, twist_deg=0.0)
     # Constant speed: t = (angle + 360) / w0 exactly; interpolation must add nothing (float64).
     w0 = rpm * 2 * np.pi / 60
-    assert np.allclose(exact, np.deg2rad(tt.tooth_angle_deg + 720 * tt.tooth_cycle + 360) / w0,
-                       rtol=0, atol=1e-12)
+    assert np.allclose(
+        exact, np.deg2rad(tt.tooth_angle_deg + 720 * tt.tooth_cycle + 360) / w0, rtol=0, atol=1e-12
+    )
     np.testing.assert_allclose(tt.tooth_time, exact, rtol=0, atol=1e-12)
     assert tt.tooth_time.dtype == np.float64
-    assert tt.tooth_time.size == 2 * 116 - 1  # the first cycle's edge at -360.3 is before the record
+    assert (
+        tt.tooth_time.size == 2 * 116 - 1
+    )  # the first cycle's edge at -360.3 is before the record
     # With a 1 MHz timer each edge reads the last tick before it.
     tq = je.sensors.toothed_wheel(res, wheel, timer_hz=1e6).tooth_time
     assert np.all((exact - tq >= -1e-12) & (exact - tq < 1e-6 + 1e-12))
@@ -64,8 +67,9 @@ def test_tooth_edges_speed_matches_exact_and_is_differentiable():
     assert edges.time_rel_s.shape == (2, 70)
     ok = np.asarray(edges.valid)
     t_abs = np.asarray(res.cycle_start_s)[:, None] + np.asarray(edges.time_rel_s)
-    exact = exact_edge_times(np.asarray(edges.tooth_angle_deg)[None] + 720.0 * np.arange(2)[:, None],
-                             rpm, ripple=0.1)
+    exact = exact_edge_times(
+        np.asarray(edges.tooth_angle_deg)[None] + 720.0 * np.arange(2)[:, None], rpm, ripple=0.1
+    )
     assert np.max(np.abs(t_abs - exact)[ok]) < 1e-9
 
     # Gradient of the tooth speed w.r.t. a crank-motion parameter, through the edge interpolation:
@@ -82,9 +86,15 @@ def test_tooth_edges_speed_matches_exact_and_is_differentiable():
         om = w0 / (1.0 + 2 * a * jnp.cos(2 * jnp.stack([th, th])))
         dur = jnp.full(2, 4 * jnp.pi / w0)
         r = je.sensors.SyntheticResult(
-            crank_angle_deg=grid, sensor_angle_deg=ang, time=tt, omega=om, cycle_duration_s=dur,
-            cycle_start_s=jnp.array([0.0, 4 * jnp.pi / w0]), pressure=jnp.zeros((2, 1, 720)),
-            temperature=jnp.zeros((2, 1, 720)), cylinder_phase_deg=jnp.zeros(1),
+            crank_angle_deg=grid,
+            sensor_angle_deg=ang,
+            time=tt,
+            omega=om,
+            cycle_duration_s=dur,
+            cycle_start_s=jnp.array([0.0, 4 * jnp.pi / w0]),
+            pressure=jnp.zeros((2, 1, 720)),
+            temperature=jnp.zeros((2, 1, 720)),
+            cylinder_phase_deg=jnp.zeros(1),
         )
         e = je.sensors.tooth_edges(r, je.sensors.ToothedWheel("60-2", offset_deg=3.0))
         ok = e.valid & jnp.isfinite(e.speed)
@@ -107,11 +117,17 @@ def test_vmap_equals_loop_and_batched_capture():
         np.testing.assert_array_equal(np.asarray(vm.time_rel_s[i]), np.asarray(one.time_rel_s))
     tt = je.sensors.toothed_wheel(batch, wheel)
     assert tt.tooth_time.shape == (2, tt.tooth_index.size)
-    np.testing.assert_array_equal(tt.tooth_time[1], je.sensors.toothed_wheel(rs[1], wheel).tooth_time)
+    np.testing.assert_array_equal(
+        tt.tooth_time[1], je.sensors.toothed_wheel(rs[1], wheel).tooth_time
+    )
 
 
 _CASES = [  # pattern, first-tooth read-long factor (the gap's edge magnetics)
-    ("60-2", 0.25), ("36-1", 0.3), ("36-2-2-2", 0.2), ("36-2-1", 0.2), ("24-1", 0.2),
+    ("60-2", 0.25),
+    ("36-1", 0.3),
+    ("36-2-2-2", 0.2),
+    ("36-2-1", 0.2),
+    ("24-1", 0.2),
 ]
 
 
@@ -128,8 +144,9 @@ def test_gap_found_at_right_tooth_random_phases(pattern, long_first):
     for trial in range(6):
         rpm = float(rng.uniform(600.0, 6000.0))
         res = synthetic_result(rpm, ripple=0.15, n_cycles=3)
-        wheel = je.sensors.ToothedWheel(pattern, offset_deg=float(rng.uniform(-360, 360)),
-                                        pitch_error_deg=eps)
+        wheel = je.sensors.ToothedWheel(
+            pattern, offset_deg=float(rng.uniform(-360, 360)), pitch_error_deg=eps
+        )
         tt = je.sensors.toothed_wheel(res, wheel, jitter_s=2e-7, key=jax.random.key(trial))
         dec = je.sensors.decode_wheel(tt.tooth_time, pattern=pattern)
         np.testing.assert_array_equal(dec.tooth_index, tt.tooth_index)
@@ -180,7 +197,9 @@ def test_patterns():
     assert h4.n_teeth == 30 and sorted(set(h4.gap_before.tolist())) == [0, 2]
     assert list(np.nonzero(h4.gap_before)[0]) == [0, 13, 29]
     assert je.sensors.wheel_pattern("36-2-1").n_teeth == 33
-    assert je.sensors.wheel_pattern("runs:13-2,16-2,1-2") == h4.__class__(36, h4.missing, "runs:13-2,16-2,1-2")
+    assert je.sensors.wheel_pattern("runs:13-2,16-2,1-2") == h4.__class__(
+        36, h4.missing, "runs:13-2,16-2,1-2"
+    )
     with pytest.raises(ValueError, match="unknown pattern"):
         je.sensors.wheel_pattern("sixty-two")
 
@@ -195,7 +214,8 @@ def test_upsample_speed_eq12():
     m = _motion(rpm, ripple, None, None, 0.2)
     w_true = m.omega(up.time_s())
     # The mean speed over a 6 deg tooth differs from the instantaneous one by O(pitch^2): the
-    # mid-knot cubic keeps ~1e-4; knots at the closing edge (eq. 12 read literally) lag half a tooth.
+    # mid-knot cubic keeps ~1e-4; knots at the closing edge (eq. 12 read literally) lag half a
+    # tooth.
     err_mid = np.max(np.abs(np.asarray(up.values) / w_true - 1))
     up_e = je.sensors.upsample_speed(dec.time_s, dec.speed, rate_hz=10240.0, knots="edge")
     err_edge = np.max(np.abs(np.asarray(up_e.values) / m.omega(up_e.time_s()) - 1))
@@ -213,7 +233,9 @@ def _integer_order_residual(eps, orders, pattern):
     return eps - b @ np.linalg.lstsq(b, eps, rcond=None)[0]
 
 
-@pytest.mark.parametrize("ripple,orders,tol", [(0.0, (), 0.01), (0.08, (0.5, 1, 1.5, 2, 2.5, 3), 0.015)])
+@pytest.mark.parametrize(
+    "ripple,orders,tol", [(0.0, (), 0.01), (0.08, (0.5, 1, 1.5, 2, 2.5, 3), 0.015)]
+)
 def test_pitch_error_learning_recovers_injected_errors(ripple, orders, tol):
     rng = np.random.default_rng(3)
     eps = rng.normal(0.0, 0.1, 58)

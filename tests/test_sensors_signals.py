@@ -60,11 +60,14 @@ def test_cam_phase_places_teeth_in_the_cycle(cam_deg):
         assert ct.cam_time.size >= 2 * len(cam_deg)
         ph = je.sensors.engine_phase(dec, ct.cam_time, wheel_offset_deg=off, cam=cam)
         np.testing.assert_allclose(ph.crank_angle_deg, tt.tooth_angle_deg, atol=1e-6)
-        np.testing.assert_array_equal(ph.cycle - ph.cycle.min(), tt.tooth_cycle - tt.tooth_cycle.min())
+        np.testing.assert_array_equal(
+            ph.cycle - ph.cycle.min(), tt.tooth_cycle - tt.tooth_cycle.min()
+        )
         np.testing.assert_array_equal(ph.revolution_in_cycle, (tt.tooth_angle_deg >= 0).astype(int))
     with pytest.raises(ValueError, match="same in both crank revolutions"):
-        je.sensors.engine_phase(dec, ct.cam_time, wheel_offset_deg=off,
-                                cam=je.sensors.CamWheel(edge_deg=[-300.0, 60.0]))
+        je.sensors.engine_phase(
+            dec, ct.cam_time, wheel_offset_deg=off, cam=je.sensors.CamWheel(edge_deg=[-300.0, 60.0])
+        )
 
 
 def test_resample_to_time(res4):
@@ -82,7 +85,11 @@ def test_resample_to_time(res4):
     grid_t = np.asarray(res4.time) + np.asarray(res4.cycle_start_s)[:, None]
     for c in range(4):
         k = np.argmax(np.asarray(p.values[c]))
-        theta1 = np.interp(tn[k], grid_t.reshape(-1), (np.asarray(res4.crank_angle_deg)[None] + 720 * np.arange(3)[:, None]).reshape(-1))
+        theta1 = np.interp(
+            tn[k],
+            grid_t.reshape(-1),
+            (np.asarray(res4.crank_angle_deg)[None] + 720 * np.arange(3)[:, None]).reshape(-1),
+        )
         assert abs(((theta1 - 180.0 * c - 12.0) + 360) % 720 - 360) < 1.5
     with pytest.raises(ValueError, match="rate_hz must be positive"):
         je.sensors.resample_to_time(res4, "omega", rate_hz=0.0)
@@ -101,8 +108,9 @@ def test_transducer_gain_offset_noise_knock_and_drift(res4):
     g, off = np.linalg.lstsq(a, np.asarray(m.values).reshape(-1), rcond=None)[0]
     assert abs(g - 1.03) < 1e-3 and abs(off - 0.4e5) < 500
     # Knock: a decaying oscillation after onset; none before it.
-    kn = je.sensors.PressureTransducer(knock_amplitude_pa=2e5, knock_onset_deg=10.0,
-                                       knock_frequency_hz=6000.0)
+    kn = je.sensors.PressureTransducer(
+        knock_amplitude_pa=2e5, knock_onset_deg=10.0, knock_frequency_hz=6000.0
+    )
     mt = je.sensors.pressure_transducer(res4, kn, key=jax.random.key(2), rate_hz=102400.0)
     clean = je.sensors.resample_to_time(res4, "pressure", rate_hz=102400.0)
     dk = np.asarray(mt.values - clean.values)
@@ -145,8 +153,9 @@ def test_float32_default_mode_subprocess():
         """
     )
     env = dict(os.environ, JAX_ENABLE_X64="0", JAX_PLATFORMS="cpu")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                         timeout=300)
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     assert "ok" in out.stdout
 
@@ -155,11 +164,14 @@ def test_readme_sensor_examples_run():
     """Every line of the README's sensor block runs (and names every public je.sensors function)."""
     readme = os.path.join(os.path.dirname(__file__), "..", "README.md")
     text = open(readme).read()
-    sec = text[text.index("## Sensor models"):]
+    sec = text[text.index("## Sensor models") :]
     code = sec[sec.index("```python") + 9 : sec.index("```", sec.index("```python") + 9)]
     exec(compile(code, "README-sensors", "exec"), {})
-    public = [n for n in dir(je.sensors) if not n.startswith("_") and callable(getattr(je.sensors, n))
-              and n[0].islower()]
+    public = [
+        n
+        for n in dir(je.sensors)
+        if not n.startswith("_") and callable(getattr(je.sensors, n)) and n[0].islower()
+    ]
     missing = [n for n in public if f"{n}(" not in code]
     assert not missing, missing
 
@@ -170,11 +182,15 @@ def test_draws_do_not_depend_on_batch_or_cycle_count():
     keys = jax.random.split(jax.random.key(7), 2)
     wheel = je.sensors.ToothedWheel("60-2")
     tb = je.sensors.toothed_wheel(batch, wheel, timer_hz=None, jitter_s=1e-6, key=keys)
-    t1 = je.sensors.toothed_wheel(rs[1], wheel, timer_hz=None, jitter_s=1e-6, key=keys[1]).tooth_time
+    t1 = je.sensors.toothed_wheel(
+        rs[1], wheel, timer_hz=None, jitter_s=1e-6, key=keys[1]
+    ).tooth_time
     np.testing.assert_array_equal(tb.tooth_time[1], t1)
     # Fewer cycles: the common cycles draw the same jitter.
     short = synthetic_result(2500.0, ripple=0.1, n_cycles=2)
-    t2 = je.sensors.toothed_wheel(short, wheel, timer_hz=None, jitter_s=1e-6, key=keys[1]).tooth_time
+    t2 = je.sensors.toothed_wheel(
+        short, wheel, timer_hz=None, jitter_s=1e-6, key=keys[1]
+    ).tooth_time
     e1 = je.sensors.toothed_wheel(rs[1], wheel, timer_hz=None).tooth_time
     e2 = je.sensors.toothed_wheel(short, wheel, timer_hz=None).tooth_time
     n = t2.size - 1  # the short record's last edge sits at its end
@@ -186,7 +202,8 @@ def test_draws_do_not_depend_on_batch_or_cycle_count():
     one = je.sensors.pressure_transducer(rs[1], tr, key=keys[1]).values
     np.testing.assert_allclose(np.asarray(vm[1]), np.asarray(one), rtol=1e-12)
     # Under vmap the time-mode sample count is a shape: give n_samples.
-    vt = jax.vmap(lambda r: je.sensors.resample_to_time(r, "omega", rate_hz=20000.0,
-                                                        n_samples=1000).values)(batch)
+    vt = jax.vmap(
+        lambda r: je.sensors.resample_to_time(r, "omega", rate_hz=20000.0, n_samples=1000).values
+    )(batch)
     ct = je.sensors.resample_to_time(rs[0], "omega", rate_hz=20000.0, n_samples=1000).values
     np.testing.assert_allclose(np.asarray(vt[0]), np.asarray(ct), rtol=1e-6)

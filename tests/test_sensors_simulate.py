@@ -39,8 +39,9 @@ def test_wheel_on_simulation(res):
         # chord can differ from the cubic (the grid resolves ~1e-5 s per deg at 600 rpm).
         lin = np.interp(exact.tooth_angle_deg + 720.0 * exact.tooth_cycle, a_grid, t_grid)
         assert np.max(np.abs(exact.tooth_time - lin)) < 2e-6
-        tt = je.sensors.toothed_wheel(res, wheel, timer_hz=1e6, jitter_s=1e-7,
-                                      key=jax.random.key(1))
+        tt = je.sensors.toothed_wheel(
+            res, wheel, timer_hz=1e6, jitter_s=1e-7, key=jax.random.key(1)
+        )
         dec = je.sensors.decode_wheel(tt.tooth_time, pattern)
         np.testing.assert_array_equal(dec.tooth_index, tt.tooth_index)
         # Per-tooth speed vs the simulated omega at the interval's middle: the tooth mean differs
@@ -52,8 +53,9 @@ def test_wheel_on_simulation(res):
         assert np.nanmax(rel) < 0.01 * pitch / 6.0 * 2, np.nanmax(rel)
         # Cam phase places every tooth at its crank angle.
         cam = je.sensors.CamWheel(edge_deg=[-60.0])
-        ph = je.sensors.engine_phase(dec, je.sensors.cam_sensor(res, cam).cam_time,
-                                     wheel_offset_deg=off, cam=cam)
+        ph = je.sensors.engine_phase(
+            dec, je.sensors.cam_sensor(res, cam).cam_time, wheel_offset_deg=off, cam=cam
+        )
         np.testing.assert_allclose(ph.crank_angle_deg, tt.tooth_angle_deg, atol=1e-3)
 
 

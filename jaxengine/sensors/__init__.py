@@ -1,37 +1,37 @@
 """Sensor models: toothed wheel, decoding, encoder, pressure transducer, resampling."""
 
-from ._pattern import WheelPattern as WheelPattern, wheel_pattern as wheel_pattern
-from ._synthetic import (
-    exact_edge_times as exact_edge_times,
-    synthetic_result as synthetic_result,
-    SyntheticResult as SyntheticResult,
-)
-from ._toothed_wheel import (
-    tooth_edges as tooth_edges,
-    ToothedWheel as ToothedWheel,
-    ToothEdges as ToothEdges,
-    toothed_wheel as toothed_wheel,
-    ToothTimes as ToothTimes,
-)
-from ._decode import decode_wheel as decode_wheel, WheelDecoding as WheelDecoding
-from ._resample import resample_to_time as resample_to_time, UniformSignal as UniformSignal
-from ._upsample import upsample_speed as upsample_speed
-from ._pitch_errors import learn_pitch_errors as learn_pitch_errors, PitchErrors as PitchErrors
 from ._cam import (
-    cam_sensor as cam_sensor,
     CamTimes as CamTimes,
     CamWheel as CamWheel,
-    engine_phase as engine_phase,
     EnginePhase as EnginePhase,
+    cam_sensor as cam_sensor,
+    engine_phase as engine_phase,
 )
+from ._decode import WheelDecoding as WheelDecoding, decode_wheel as decode_wheel
 from ._encoder import (
-    encoder_times as encoder_times,
     EncoderSignal as EncoderSignal,
     EncoderTimes as EncoderTimes,
+    encoder_times as encoder_times,
     optical_encoder as optical_encoder,
+)
+from ._pattern import WheelPattern as WheelPattern, wheel_pattern as wheel_pattern
+from ._pitch_errors import PitchErrors as PitchErrors, learn_pitch_errors as learn_pitch_errors
+from ._resample import UniformSignal as UniformSignal, resample_to_time as resample_to_time
+from ._synthetic import (
+    SyntheticResult as SyntheticResult,
+    exact_edge_times as exact_edge_times,
+    synthetic_result as synthetic_result,
+)
+from ._toothed_wheel import (
+    ToothEdges as ToothEdges,
+    ToothedWheel as ToothedWheel,
+    ToothTimes as ToothTimes,
+    tooth_edges as tooth_edges,
+    toothed_wheel as toothed_wheel,
 )
 from ._transducer import (
     AngleSignal as AngleSignal,
-    pressure_transducer as pressure_transducer,
     PressureTransducer as PressureTransducer,
+    pressure_transducer as pressure_transducer,
 )
+from ._upsample import upsample_speed as upsample_speed

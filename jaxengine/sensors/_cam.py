@@ -147,7 +147,8 @@ def engine_phase(
     sig = [sorted(np.round(cam_wheel[cam_rev == h], 6)) for h in (0, 1)]
     if sig[0] == sig[1]:
         raise ValueError(
-            "cam.edge_deg: the cam pattern is the same in both crank revolutions, so it cannot tell "
+            "cam.edge_deg: the cam pattern is the same in both crank revolutions, so it cannot "
+            "tell "
             "the 4-stroke phase; place its edges asymmetrically (e.g. a single edge)."
         )
     ct = np.asarray(cam_time_s, dtype=np.float64).reshape(-1)

@@ -7,7 +7,8 @@ from ._pattern import WheelPattern, wheel_pattern
 
 
 # Each interval is judged against the median of its 2*_HALF_WINDOW neighbours (itself left out): a
-# local speed reference that a gap, the long teeth after it and a +-15 % in-cycle ripple barely move.
+# local speed reference that a gap, the long teeth after it and a +-15 % in-cycle ripple barely
+# move.
 _HALF_WINDOW = 3
 # A tooth alignment is accepted if, over one revolution either side of an edge, it explains every
 # gap / no-gap decision but this many, and the next best alignment does worse by at least 2.
@@ -121,11 +122,12 @@ def decode_wheel(edge_times_s, pattern="60-2", *, pitch_error_deg=None) -> Wheel
     Each interval is divided by the median of its neighbours, read as a gap of M missing teeth when
     nearest to M + 1, and the tooth numbering is the alignment of the pattern that explains those
     readings over a revolution either side (one misreading tolerated). This holds through the
-    speed ripple of a single cylinder at full load (+-15 % in a cycle) and long first teeth after the
-    gap, and drops to -1 around lost or extra edges, resynchronising at the next gap.
+    speed ripple of a single cylinder at full load (+-15 % in a cycle) and long first teeth after
+    the gap, and drops to -1 around lost or extra edges, resynchronising at the next gap.
 
     **Arguments:**
-    - `edge_times_s`: 1-D edge times of one record (s; numpy float64 recommended), strictly increasing.
+    - `edge_times_s`: 1-D edge times of one record (s; numpy float64 recommended), strictly
+      increasing; one edge per tooth.
     - `pattern`: pattern spec (`"60-2"`, `"36-1"`, `"36-2-2-2"`, ...) or a `WheelPattern`.
     - `pitch_error_deg`: optional per-tooth edge errors (deg, [n_teeth], e.g. from
       [`jaxengine.sensors.learn_pitch_errors`][]) used to correct `speed` and `angle_deg`.
@@ -185,6 +187,11 @@ def decode_wheel(edge_times_s, pattern="60-2", *, pitch_error_deg=None) -> Wheel
     angle = np.where(known, 360.0 * rev + pat.tooth_angle_deg[k] + eps[k], np.nan)
     rev = np.where(known, rev, -1)
     return WheelDecoding(
-        time_s=t, tooth_index=idx, gap_index=gap_index, speed=speed, angle_deg=angle,
-        revolution=rev, pattern=pat,
+        time_s=t,
+        tooth_index=idx,
+        gap_index=gap_index,
+        speed=speed,
+        angle_deg=angle,
+        revolution=rev,
+        pattern=pat,
     )

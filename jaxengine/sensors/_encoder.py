@@ -35,7 +35,8 @@ class EncoderSignal(eqx.Module):
 class EncoderTimes(eqx.Module):
     """Absolute float64 line times of a record (numpy; dataset names are the field names).
 
-    - `encoder_time`: [..., n] line time from the record start (s, float64), quantised to the counter.
+    - `encoder_time`: [..., n] line time from the record start (s, float64), quantised to the
+      counter.
     - `encoder_angle_deg`: [n] nominal crank angle of the line within its cycle (deg).
     - `encoder_cycle`: [n] cycle of each line.
     """

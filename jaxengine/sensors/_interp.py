@@ -100,7 +100,8 @@ def per_op_keys(key, lead_shape):
         return key
     if key.shape != ():
         raise ValueError(
-            f"key has shape {key.shape}; give one key, or one per operating point {tuple(lead_shape)}."
+            f"key has shape {key.shape}; give one key, or one per operating point "
+            f"{tuple(lead_shape)}."
         )
     n = int(np.prod(lead_shape)) if lead_shape else 1
     keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(n))

@@ -47,7 +47,9 @@ class WheelPattern(eqx.Module):
         if self.n_positions < 1:
             raise ValueError(f"WheelPattern.n_positions must be >= 1, got {self.n_positions}.")
         if 0 in self.missing:
-            raise ValueError("WheelPattern.missing must not contain position 0: tooth 0 is a tooth.")
+            raise ValueError(
+                "WheelPattern.missing must not contain position 0: tooth 0 is a tooth."
+            )
         if any(not 0 <= m < self.n_positions for m in self.missing):
             raise ValueError(
                 f"WheelPattern.missing holds positions outside 0..{self.n_positions - 1}: "
@@ -132,7 +134,9 @@ def wheel_pattern(spec) -> WheelPattern:
             if any(len(r) != 2 for r in runs):
                 raise ValueError
         except ValueError:
-            raise ValueError(f"pattern {spec!r}: runs must read 'runs:T-M,T-M,...'; use {_GRAMMAR}.")
+            raise ValueError(
+                f"pattern {spec!r}: runs must read 'runs:T-M,T-M,...'; use {_GRAMMAR}."
+            )
         return WheelPattern.from_runs(runs, name=s)
     m = re.fullmatch(r"(\d+)(?:-(\d+))?", s)
     if m is None:
@@ -140,6 +144,7 @@ def wheel_pattern(spec) -> WheelPattern:
     n, k = int(m.group(1)), int(m.group(2) or 0)
     if n < 2 or k >= n - 1:
         raise ValueError(
-            f"pattern {spec!r}: need N >= 2 positions and at most N-2 missing teeth; use {_GRAMMAR}."
+            f"pattern {spec!r}: need N >= 2 positions and at most N-2 missing teeth; "
+            f"use {_GRAMMAR}."
         )
     return WheelPattern(n_positions=n, missing=tuple(range(n - k, n)), name=s)

@@ -3,7 +3,7 @@
 import equinox as eqx
 import numpy as np
 
-from ._decode import decode_wheel, WheelDecoding
+from ._decode import WheelDecoding, decode_wheel
 
 
 class PitchErrors(eqx.Module):
@@ -32,13 +32,13 @@ def learn_pitch_errors(
 
     Within blocks of `block_revolutions` revolutions the sensor mass is assumed to move smoothly:
     Phi_j + eps_k(j) = sum_d c_d tau_j^d + sum_o a_o cos(o Phi_j) + b_o sin(o Phi_j), with Phi_j the
-    nominal unwrapped angle of edge j, tau its normalised time, and a polynomial trend and engine-order
-    ripple free per block. The tooth errors eps are shared by all blocks and found by least squares
-    (block unknowns eliminated, Schur complement), mean zero.
+    nominal unwrapped angle of edge j, tau its normalised time, and a polynomial trend and
+    engine-order ripple free per block. The tooth errors eps are shared by all blocks and found by
+    least squares (block unknowns eliminated, Schur complement), mean zero.
 
-    Learn on data where the motion is smooth between teeth: a coast-down or fuel cut-off, or give the
-    engine orders of the speed ripple in `ripple_orders` (4-stroke: multiples of 0.5). A tooth error
-    pattern at an integer order listed there cannot be told from a ripple that repeats every
+    Learn on data where the motion is smooth between teeth: a coast-down or fuel cut-off, or give
+    the engine orders of the speed ripple in `ripple_orders` (4-stroke: multiples of 0.5). A tooth
+    error pattern at an integer order listed there cannot be told from a ripple that repeats every
     revolution, and comes back as zero.
 
     **Arguments:**
@@ -61,8 +61,10 @@ def learn_pitch_errors(
         np.abs(learned.error_deg - eps).max()          # ~0.005 deg
         ```
     """
-    dec = edge_times_s if isinstance(edge_times_s, WheelDecoding) else decode_wheel(
-        edge_times_s, pattern
+    dec = (
+        edge_times_s
+        if isinstance(edge_times_s, WheelDecoding)
+        else decode_wheel(edge_times_s, pattern)
     )
     pat = dec.pattern
     n = pat.n_teeth

@@ -1,7 +1,8 @@
 """A synthetic result with a known, analytic angle-time relation (for examples and tests).
 
 The sensor mass turns as theta(t) = w0 t + sum_j A_j / o_j sin(o_j w0 t + phi_j) (degrees
-from -360 at t = 0), i.e. omega(t) = w0 (1 + sum_j A_j cos(o_j w0 t + phi_j)) with engine orders o_j.
+from -360 at t = 0), i.e. omega(t) = w0 (1 + sum_j A_j cos(o_j w0 t + phi_j)) with engine
+orders o_j.
 The grid ("flywheel") angle lags it by a small twist. Everything is solved in float64 numpy, so
 `exact_edge_times` gives reference edge times to ~1e-13 s.
 """
@@ -41,7 +42,9 @@ class _Motion:
         self.ph = np.asarray(phases, dtype=np.float64)
         if ripple and a.size:
             tt = np.linspace(0.0, 4 * np.pi / self.w0, 20001)
-            shape = np.sum(a[:, None] * np.cos(self.o[:, None] * self.w0 * tt + self.ph[:, None]), 0)
+            shape = np.sum(
+                a[:, None] * np.cos(self.o[:, None] * self.w0 * tt + self.ph[:, None]), 0
+            )
             a = a * ripple / np.max(np.abs(shape))
         else:
             a = a * 0.0
@@ -50,18 +53,30 @@ class _Motion:
 
     def theta(self, t):  # sensor-mass angle, rad from -360 deg at t = 0
         t = np.asarray(t, dtype=np.float64)
-        s = np.sum(
-            (self.a / self.o)[:, None]
-            * (np.sin(self.o[:, None] * self.w0 * t.ravel() + self.ph[:, None]) - np.sin(self.ph)[:, None]),
-            0,
-        ).reshape(t.shape) if self.a.size else 0.0
+        s = (
+            np.sum(
+                (self.a / self.o)[:, None]
+                * (
+                    np.sin(self.o[:, None] * self.w0 * t.ravel() + self.ph[:, None])
+                    - np.sin(self.ph)[:, None]
+                ),
+                0,
+            ).reshape(t.shape)
+            if self.a.size
+            else 0.0
+        )
         return -2 * np.pi + self.w0 * t + s
 
     def omega(self, t):
         t = np.asarray(t, dtype=np.float64)
-        s = np.sum(
-            self.a[:, None] * np.cos(self.o[:, None] * self.w0 * t.ravel() + self.ph[:, None]), 0
-        ).reshape(t.shape) if self.a.size else 0.0
+        s = (
+            np.sum(
+                self.a[:, None] * np.cos(self.o[:, None] * self.w0 * t.ravel() + self.ph[:, None]),
+                0,
+            ).reshape(t.shape)
+            if self.a.size
+            else 0.0
+        )
         return self.w0 * (1.0 + s)
 
     def twist_at(self, t):

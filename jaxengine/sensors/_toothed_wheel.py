@@ -74,8 +74,8 @@ class ToothEdges(eqx.Module):
     - `speed`: [C, E] raw per-tooth speed, paper 001 eq. 11: nominal tooth angle / interval (rad/s);
       NaN for the record's first edge.
     - `tooth_index`: [E] tooth number (0 = first tooth after the gap).
-    - `tooth_angle_deg`: [E] nominal crank angle of the edge on cylinder 1's axis (deg, what a decoder
-      assigns from the tooth number; the true angle adds the pitch error).
+    - `tooth_angle_deg`: [E] nominal crank angle of the edge on cylinder 1's axis (deg, what a
+      decoder assigns from the tooth number; the true angle adds the pitch error).
     - `valid`: [C, E] False for edges outside the recorded angle range (start of the first cycle,
       end of the last).
     """
@@ -97,7 +97,8 @@ class ToothTimes(eqx.Module):
     - `tooth_time`: [..., n] edge time from the record start (s, float64 numpy), jittered and
       quantised to the timer.
     - `tooth_index`: [n] tooth number (0 = first after the gap).
-    - `tooth_angle_deg`: [n] nominal crank angle of the edge within its cycle (deg, cylinder-1 axis).
+    - `tooth_angle_deg`: [n] nominal crank angle of the edge within its cycle (deg, cylinder-1
+      axis).
     - `tooth_cycle`: [n] cycle each edge belongs to.
     """
 
@@ -156,7 +157,7 @@ def times_at_angles(sensor_angle_deg, time, omega, cycle_duration_s, angle_deg):
 
 
 def cycle_edge_angles(pattern: WheelPattern, offset_deg, pitch_error_deg):
-    """The 2 n_teeth edges of one 720 deg cycle: (true angle, nominal angle, tooth index), sorted."""
+    """The 2 n_teeth edges of a 720 deg cycle: (true angle, nominal angle, tooth index), sorted."""
     nominal = offset_deg + jnp.asarray(pattern.tooth_angle_deg, dtype=offset_deg.dtype)
     true = nominal + pitch_error_deg
     # Wrap each tooth into [-360, 0) by its true angle, and its second pass 360 deg later.

@@ -7,12 +7,12 @@ from jaxtyping import Array, Float
 
 from ._interp import cycle_normal, cycle_uniform
 from ._resample import (
+    UniformSignal,
     from_cylinder1_axis,
     grid_to_time,
     sample_plan,
     scatter_samples,
     to_cylinder1_axis,
-    UniformSignal,
 )
 from ._toothed_wheel import _res_fields, times_at_angles
 
@@ -71,29 +71,42 @@ class AngleSignal(eqx.Module):
 
 
 def _thermal_shock_state(temp1, time, dur, tr):
-    """First-order lag of (T - T_wall)/1000 K along the record, on cylinder 1's axis [C, N, S]."""
+    """First-order lag of (T - T_wall)/1000 K along the record, on cylinder 1's axis [C, N, S].
+
+    y_n = a_n y_{n-1} + (1 - a_n) u_n, a_n = exp(-dt_n / tau) (exact for u held over each step),
+    started at the first cycle's mean (a sensor already warm). Two short scans instead of one
+    over the record: within every cycle at once from y = 0 (its response is A y_in + B), then the
+    cycle-start states across cycles.
+    """
     n_cyc, n_cyl, n_s = temp1.shape
-    u = jnp.maximum(temp1 - tr.wall_temperature_k, 0.0) / 1000.0
-    u = jnp.moveaxis(u, 1, 0).reshape(n_cyl, -1)  # [N, C*S]
+    u = jnp.maximum(temp1 - tr.wall_temperature_k, 0.0) / 1000.0  # [C, N, S]
     prev_end = jnp.concatenate([time[:1, :1], (time[:-1, -1] - dur[:-1])[:, None]], 0)
-    dt = jnp.diff(jnp.concatenate([prev_end, time], 1), axis=1).reshape(-1)  # [C*S]
+    dt = jnp.diff(jnp.concatenate([prev_end, time], 1), axis=1)  # [C, S]
     a = jnp.exp(-dt / tr.thermal_shock_tau_s)
 
-    # y_n = a_n y_{n-1} + (1 - a_n) u_n (exact for u held over each step), started at the first
-    # cycle's mean (a sensor already warm).
-    def step(y, au):
-        a_n, u_n = au
-        y = a_n * y + (1.0 - a_n) * u_n
-        return y, y
+    def within(carry, x):
+        big_a, big_b = carry
+        a_s, u_s = x  # [C], [C, N]
+        big_a = a_s * big_a
+        big_b = a_s[:, None] * big_b + (1.0 - a_s)[:, None] * u_s
+        return (big_a, big_b), (big_a, big_b)
 
-    y0 = jnp.mean(u[:, :n_s], axis=1)
-    _, y = jax.lax.scan(step, y0, (a, u.T))
-    y = y.T
-    return jnp.moveaxis(y.reshape(n_cyl, n_cyc, n_s), 0, 1)
+    init = (jnp.ones(n_cyc, u.dtype), jnp.zeros((n_cyc, n_cyl), u.dtype))
+    _, (big_a, big_b) = jax.lax.scan(within, init, (a.T, jnp.moveaxis(u, 2, 0)))
+    # big_a [S, C], big_b [S, C, N]: y[c, s] = big_a[s, c] y_in[c] + big_b[s, c]
+
+    def across(y_in, x):
+        a_end, b_end = x
+        return a_end * y_in + b_end, y_in
+
+    y0 = jnp.mean(u[0], axis=-1)  # [N]
+    _, y_in = jax.lax.scan(across, y0, (big_a[-1], big_b[-1]))  # [C, N]
+    y = big_a[:, :, None] * y_in[None] + big_b  # [S, C, N]
+    return jnp.moveaxis(y, 0, 2)
 
 
 def _knock(tau, onset, amp, tr):
-    """Knock oscillation at times `tau` [C, ..., K] from the cycle start; onset [C, N], amp [C, N]."""
+    """Knock oscillation at times `tau` [C, K] from the cycle start; onset, amp [C, N]."""
     s = tau[:, None, :] - onset[:, :, None]
     osc = jnp.exp(-jnp.maximum(s, 0.0) / tr.knock_decay_s) * jnp.sin(
         2.0 * jnp.pi * tr.knock_frequency_hz * s
@@ -182,9 +195,13 @@ def pressure_transducer(
     fields = _res_fields(res)
     pressure = jnp.asarray(res.pressure)
     if pressure.ndim != 3:
-        raise ValueError(f"res.pressure must be [cycles, cylinders, samples], got {pressure.shape}.")
+        raise ValueError(
+            f"res.pressure must be [cycles, cylinders, samples], got {pressure.shape}."
+        )
     temperature = getattr(res, "temperature", None)
-    shock_on = not isinstance(tr.thermal_shock_pa, jax.core.Tracer) and float(tr.thermal_shock_pa) != 0
+    shock_on = (
+        not isinstance(tr.thermal_shock_pa, jax.core.Tracer) and float(tr.thermal_shock_pa) != 0
+    )
     if temperature is None and shock_on:
         raise ValueError(
             "thermal_shock_pa needs res.temperature (gas temperature, K); set thermal_shock_pa=0.0."
@@ -200,7 +217,8 @@ def pressure_transducer(
             stride = resolution_deg / step
             if stride < 1 - 1e-9 or abs(stride - round(stride)) > 1e-6:
                 raise ValueError(
-                    f"resolution_deg={resolution_deg} is not a multiple of the result's output step "
+                    f"resolution_deg={resolution_deg} is not a multiple of the result's output "
+                    "step "
                     f"({step} deg): simulate with output_step_deg={resolution_deg} or a divisor."
                 )
             stride = int(round(stride))

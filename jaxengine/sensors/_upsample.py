@@ -11,8 +11,11 @@ from ._resample import UniformSignal
 
 
 @jax.jit
-def _eval(kt, w, i, h, u):
-    slopes = three_point_slopes(kt, w)
+def _eval(w, alpha, beta, i, h, u):
+    dw = jnp.diff(w)
+    ahead = jnp.concatenate([dw, jnp.zeros(1, w.dtype)])
+    behind = jnp.concatenate([jnp.zeros(1, w.dtype), dw])
+    slopes = alpha * ahead + beta * behind
     return hermite(w[i], w[i + 1], slopes[i] * h, slopes[i + 1] * h, u)
 
 
@@ -74,8 +77,19 @@ def upsample_speed(
         # in the speeds).
         i = np.clip(np.searchsorted(kt, tn, side="right") - 1, 0, kt.size - 2)
         h = kt[i + 1] - kt[i]
-        vals = _eval(jnp.asarray(kt - kt[0]), jnp.asarray(w), jnp.asarray(i), jnp.asarray(h),
-                     jnp.asarray((tn - kt[i]) / h))
+        # Three-point slopes m_j = alpha_j (w_{j+1} - w_j) + beta_j (w_j - w_{j-1}): geometry in
+        # float64 numpy, the (linear) combination in jax.
+        hk = np.diff(kt)
+        alpha = np.concatenate([1.0 / hk[:1], hk[:-1] / ((hk[:-1] + hk[1:]) * hk[1:]), [0.0]])
+        beta = np.concatenate([[0.0], hk[1:] / ((hk[:-1] + hk[1:]) * hk[:-1]), 1.0 / hk[-1:]])
+        vals = _eval(
+            jnp.asarray(w),
+            jnp.asarray(alpha),
+            jnp.asarray(beta),
+            jnp.asarray(i),
+            jnp.asarray(h),
+            jnp.asarray((tn - kt[i]) / h),
+        )
         return UniformSignal(values=vals, start_s=t0, rate_hz=float(rate_hz))
     # Traced: times relative to a reference the caller keeps; all in the input dtype.
     if n_samples is None:
