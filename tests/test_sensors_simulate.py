@@ -77,3 +77,30 @@ def test_transducer_and_upsampling_on_simulation(res):
     # Up-sampled 6 deg tooth speed follows the true speed within ~1 % through a +11/-30 % ripple.
     assert np.max(np.abs(a / b - 1)) < 0.015
     assert np.corrcoef(a, b)[0, 1] > 0.999
+
+
+@pytest.mark.slow
+def test_tooth_speed_gradient_through_simulation():
+    """d(tooth-speed ripple)/d(crank inertia scale) through je.simulate and the edge-time
+    interpolation: forward and reverse mode against a central difference (~4 min on 2 cores)."""
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    spec = je.presets.get("changfa-186f")
+    op = je.OperatingPoint(speed_rpm=1200.0, fuel_mass_mg=30.0)
+    wheel = je.sensors.ToothedWheel("60-2", offset_deg=-84.0)
+
+    def ripple(scale):
+        s = eqx.tree_at(lambda s: s.crank.inertia, spec, spec.crank.inertia * scale)
+        r = je.simulate(s, op, n_cycles=1, warmup_cycles=1, key=jax.random.key(0))
+        e = je.sensors.tooth_edges(r, wheel)
+        ok = e.valid & jnp.isfinite(e.speed)
+        return jnp.std(jnp.where(ok, e.speed, jnp.nanmean(e.speed)))
+
+    _, tangent = jax.jvp(ripple, (1.0,), (1.0,))
+    h = 1e-4
+    fd = (ripple(1.0 + h) - ripple(1.0 - h)) / (2 * h)
+    grad = jax.grad(ripple)(1.0)
+    assert abs(float(fd)) > 0.1  # inertia does change the ripple
+    assert abs(float(tangent) - float(fd)) < 1e-6 * abs(float(fd))
+    assert abs(float(grad) - float(fd)) < 1e-6 * abs(float(fd))

@@ -58,7 +58,7 @@ def learn_pitch_errors(
         eps = np.random.default_rng(0).normal(0.0, 0.1, 58); eps -= eps.mean()
         tt = je.sensors.toothed_wheel(res, je.sensors.ToothedWheel("60-2", pitch_error_deg=eps))
         learned = je.sensors.learn_pitch_errors(tt.tooth_time, "60-2")
-        np.abs(learned.error_deg - eps).max()          # ~0.005 deg
+        np.abs(learned.error_deg - eps).max()          # ~0.01 deg (1 MHz timer)
         ```
     """
     dec = (

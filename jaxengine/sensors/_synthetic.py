@@ -185,7 +185,18 @@ def exact_edge_times(
 ) -> np.ndarray:
     """Exact float64 times (s from the record start) at which the sensor mass of
     `synthetic_result(...)` with the same arguments reaches the absolute angles `angles_deg`
-    (deg, cylinder-1 axis, counting on over cycles: cycle k spans [-360, 360) + 720 k)."""
+    (deg, cylinder-1 axis, counting on over cycles: cycle k spans [-360, 360) + 720 k).
+
+    !!! example
+        ```python
+        import jaxengine as je
+        from jaxengine.sensors import exact_edge_times, synthetic_result
+        res = synthetic_result(900.0, ripple=0.1, n_cycles=2)
+        tt = je.sensors.toothed_wheel(res, timer_hz=None)
+        ref = exact_edge_times(tt.tooth_angle_deg + 720 * tt.tooth_cycle, 900.0, ripple=0.1)
+        abs(tt.tooth_time - ref).max()                       # ~1e-12 s in float64
+        ```
+    """
     m = _motion(speed_rpm, ripple, ripple_orders, ripple_amplitudes, twist_deg)
     t0 = m.solve(np.deg2rad(-360.0), grid=True)
     return m.solve(np.deg2rad(np.asarray(angles_deg, dtype=np.float64))) - t0
