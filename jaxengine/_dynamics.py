@@ -156,12 +156,12 @@ def vector_field(spec, flags: Flags, cond: Conditions, cyc: CycleInputs, ang: An
 
 
 def vector_field_and_stiffness(spec, flags, cond, cyc, ang, y):
-    """d(state)/d(phi) and the cylinders' gas-exchange stiffness d(dm/dphi)/dm [n_cyl] (1/rad).
+    """d(state)/d(phi), its valve-flow share (cylinder fields), and the gas-exchange stiffness
+    d(dm/dphi)/dm [n_cyl] (1/rad).
 
     With a valve wide open at low speed the cylinder pressure relaxes to the manifold's in a
-    small fraction of a degree; the fixed-step solver treats that mode linearly implicitly, with
-    d(mdot)/d(dp) estimated by the secant mdot/|dp| (within a factor 2 of the derivative, which
-    keeps the W-method stable) and dp/dm = gamma R T / V.
+    small fraction of a degree; the stiffness, with d(mdot)/d(dp) estimated by the secant
+    mdot/|dp| and dp/dm = gamma R T / V, lets the fixed-step solver damp that mode.
     """
     gas = spec.gas
     g = spec.geometry
@@ -270,6 +270,17 @@ def vector_field_and_stiffness(spec, flags, cond, cyc, ang, y):
         wall_heat=wall, enthalpy_in=enthalpy_in, enthalpy_out=enthalpy_out, mass_in=mass_in,
         mass_out=mass_out,
     )
+    # The valve-flow share of the cylinder derivatives (every term is linear in the flows), so
+    # the solver can damp a stiff flow while keeping mass and energy exactly conserved.
+    dm_flow = mass_in - mass_out
+    df_flow = (burned_in - f * mass_out - f * dm_flow) / m
+    dT_flow = (enthalpy_in - enthalpy_out - u * dm_flow - m * du_df * df_flow) / (m * cv)
+    zero_c = jnp.zeros_like(m)
+    flow_part = CylinderState(
+        mass=dm_flow, temperature=dT_flow, burned_fraction=df_flow, heat_released=zero_c,
+        work=zero_c, wall_heat=zero_c, enthalpy_in=enthalpy_in, enthalpy_out=enthalpy_out,
+        mass_in=mass_in, mass_out=mass_out,
+    )
 
     # --- crank train (Lagrangian) -------------------------------------------------------------
     r = cond.crank_radius
@@ -294,7 +305,7 @@ def vector_field_and_stiffness(spec, flags, cond, cyc, ang, y):
         damper_work=jnp.sum(damper * crank.omega) * inv_omega,
         gas_work_abs=jnp.sum(jnp.abs(gas_torque_c * omega_c)) * inv_omega,
     )
-    return EngineState(cylinders=d_cyl, crank=d_crank), stiffness
+    return EngineState(cylinders=d_cyl, crank=d_crank), flow_part, stiffness
 
 
 def crank_inertia(spec, cond: Conditions, cyc: CycleInputs, ang: AngleTerms, y: EngineState):

@@ -49,11 +49,16 @@ class LinearlyImplicitTrapezoid(AbstractEngineSolver):
         diag = inertia + a * damp_d + a * a * stiff_d
         off = a * damp_o + a * a * stiff_o
 
-        f1, gas_stiff = vector_field_and_stiffness(spec, flags, cond, cyc, ang0, y)
-        # Only where Heun's method would be near its stability limit (|h J| > 1): elsewhere the
-        # explicit scheme is the more accurate one (W-methods allow any J, so this is legal).
-        gas_stiff = jnp.where(h * gas_stiff < -1.0, gas_stiff, 0.0)
-        mass_factor = 1.0 / (1.0 - 0.5 * h * gas_stiff)
+        f1, flow1, gas_stiff = vector_field_and_stiffness(spec, flags, cond, cyc, ang0, y)
+        # Where Heun's method would be near its stability limit on the pressure-equalisation
+        # mode (h |J| > 1), the valve flows are scaled by the implicit-trapezoid factor
+        # 1 / (1 - h J / 2): all flow terms alike, so mass and energy stay conserved.
+        flow_scale = jnp.where(h * gas_stiff < -1.0, 1.0 / (1.0 - 0.5 * h * gas_stiff), 1.0)
+
+        def damp_flows(f, flow):
+            cyl = jax.tree_util.tree_map(lambda d, q: d - (1.0 - flow_scale) * q, f.cylinders,
+                                         flow)
+            return eqx.tree_at(lambda t: t.cylinders, f, cyl)
 
         def solve_w(k):
             # (M + aC + a^2 K) k_w = M r_w - a K r_x ;  k_x = r_x + a P k_w
@@ -61,9 +66,7 @@ class LinearlyImplicitTrapezoid(AbstractEngineSolver):
             rhs = inertia * r_w - a * chain_apply(spec.crank.stiffness, r_x)
             k_w = solve_tridiagonal(diag, off, rhs)
             k_x = r_x + a * (k_w - k_w[ref])
-            k_m = k.cylinders.mass * mass_factor
-            return eqx.tree_at(lambda t: (t.crank.twist, t.crank.omega, t.cylinders.mass), k,
-                               (k_x, k_w, k_m))
+            return eqx.tree_at(lambda t: (t.crank.twist, t.crank.omega), k, (k_x, k_w))
 
         def apply_j(k):
             # J k on the crank block: (1/omega) [P k_w ; -M^-1 (K k_x + C k_w)]; zero elsewhere.
@@ -72,14 +75,13 @@ class LinearlyImplicitTrapezoid(AbstractEngineSolver):
                    + chain_apply(spec.crank.damping, k.crank.omega)) / inertia * inv_omega
             return jx, jw
 
-        k1 = solve_w(jax.tree_util.tree_map(lambda d: h * d, f1))
+        k1 = solve_w(jax.tree_util.tree_map(lambda d: h * d, damp_flows(f1, flow1)))
         y_mid = jax.tree_util.tree_map(jnp.add, y, k1)
-        f2, _ = vector_field_and_stiffness(spec, flags, cond, cyc, ang1, y_mid)
-        r2 = jax.tree_util.tree_map(lambda d: h * d, f2)
+        f2, flow2, _ = vector_field_and_stiffness(spec, flags, cond, cyc, ang1, y_mid)
+        r2 = jax.tree_util.tree_map(lambda d: h * d, damp_flows(f2, flow2))
         jx, jw = apply_j(k1)
-        r2 = eqx.tree_at(lambda t: (t.crank.twist, t.crank.omega, t.cylinders.mass), r2,
-                         (r2.crank.twist - h * jx, r2.crank.omega - h * jw,
-                          r2.cylinders.mass - h * gas_stiff * k1.cylinders.mass))
+        r2 = eqx.tree_at(lambda t: (t.crank.twist, t.crank.omega), r2,
+                         (r2.crank.twist - h * jx, r2.crank.omega - h * jw))
         k2 = solve_w(r2)
         return jax.tree_util.tree_map(lambda y0, a1, a2: y0 + 0.5 * (a1 + a2), y, k1, k2)
 

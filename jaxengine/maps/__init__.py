@@ -14,6 +14,7 @@ from ._batch import (
     op_key as op_key,
     op_keys as op_keys,
     run as run,
+    LANES as LANES,
     SENSOR_STREAM as SENSOR_STREAM,
     simulate_batch as simulate_batch,
 )

@@ -19,6 +19,7 @@ from ._design import index as _take, n_points
 
 
 SENSOR_STREAM = 0x53454E53  # "SENS": the sensors' key stream, apart from the simulator's
+LANES = 64  # the compiled vmap width: wide enough to vectorise well, fixed so results never depend on it
 Sensors = Callable[[Any, jax.Array], dict[str, Any]]
 
 
@@ -34,7 +35,7 @@ def op_keys(seed: int, indices) -> jax.Array:
 
 
 @eqx.filter_jit
-def _batch(spec, ops, keys, n_cycles: int, options: dict, sensors: Sensors | None):
+def _batch(spec, ops, keys, n_cycles: int, options: dict, sensors: Sensors | None, mesh: Mesh | None):
     import jaxengine as je  # at trace time: jaxengine imports this package
 
     def one(op, key):
@@ -42,7 +43,19 @@ def _batch(spec, ops, keys, n_cycles: int, options: dict, sensors: Sensors | Non
         out = sensors(res, jax.random.fold_in(key, SENSOR_STREAM)) if sensors is not None else {}
         return res, out
 
-    return jax.vmap(one)(ops, keys)
+    if mesh is None:
+        return jax.vmap(one)(ops, keys)
+    # shard_map, not automatic partitioning: each device then runs exactly the unsharded program
+    # on its `lanes` points, so sharded results equal unsharded ones to the bit.
+    local = lambda s, o, k: jax.vmap(lambda o1, k1: one_with(s, o1, k1))(o, k)
+
+    def one_with(s, op, key):
+        res = je.simulate(s, op, n_cycles=n_cycles, key=key, **options)
+        out = sensors(res, jax.random.fold_in(key, SENSOR_STREAM)) if sensors is not None else {}
+        return res, out
+
+    return jax.shard_map(local, mesh=mesh, in_specs=(PartitionSpec(), PartitionSpec("ops"), PartitionSpec("ops")),
+                         out_specs=PartitionSpec("ops"), check_vma=False)(spec, ops, keys)
 
 
 def _pad(ops: OperatingPoint, indices: np.ndarray, size: int):
@@ -69,10 +82,16 @@ def simulate_batch(
     indices=None,
     sensors: Sensors | None = None,
     shard: bool | None = None,
-    pad_to: int | None = None,
+    lanes: int = LANES,
     **options,
 ):
-    """Simulate a batch of operating points (one compiled vmap), keys from `(seed, index)`.
+    """Simulate a batch of operating points, keys from `(seed, index)`.
+
+    The points run `lanes` at a time (per device) through one compiled `jax.vmap`, the batch padded
+    to a multiple of that width. Every point is thus computed by the same executable, in a lane of
+    the same width, whatever the batch size: float32 results are then the same to the bit for batch
+    sizes 1, 7 or 64 (a vmap of another width may round differently, and the engine's feedback
+    loops amplify that over a run).
 
     **Arguments:**
     - `spec`, `ops`: the engine and an `OperatingPoint` batch.
@@ -82,9 +101,9 @@ def simulate_batch(
     - `sensors`: `sensors(res, key) -> {name: output Module}`, traced per operating point; if it
       has a `finish(batch_result, outputs)` method, that runs on the host after each batch
       (`je.maps.DatasetSensors` is the dataset default).
-    - `shard`: split the batch over all devices with `jax.sharding` (default: when there are
-      several); the batch is padded to a multiple of the device count.
-    - `pad_to`: pad the batch to this size (so the last, short batch reuses the compiled one).
+    - `shard`: split each call over all devices with `jax.sharding` (default: when there are
+      several), `lanes` points per device.
+    - `lanes`: the compiled vmap width (default `LANES` = 64).
 
     **Returns:** `(result, sensor_outputs)`, each with a leading `[len(ops)]` axis.
 
@@ -100,16 +119,23 @@ def simulate_batch(
     indices = np.arange(n) if indices is None else np.asarray(indices)
     if len(indices) != n:
         raise ValueError(f"indices has {len(indices)} entries but ops has {n} operating points; give one each.")
+    if int(lanes) < 1:
+        raise ValueError(f"lanes must be >= 1, got {lanes}.")
     mesh = _mesh(shard)
-    size = max(n, pad_to or 0)
-    if mesh is not None:
-        size = -(-size // mesh.size) * mesh.size
+    width = int(lanes) * (mesh.size if mesh is not None else 1)
+    size = -(-n // width) * width
     ops_p, idx_p = _pad(jax.tree.map(jnp.atleast_1d, ops), indices, size)
-    keys = op_keys(seed, idx_p)
-    if mesh is not None:
-        sharding = NamedSharding(mesh, PartitionSpec("ops"))
-        ops_p, keys = jax.device_put((ops_p, keys), sharding)
-    res, out = _batch(spec, ops_p, keys, int(n_cycles), dict(options), sensors)
+    parts = []
+    for start in range(0, size, width):
+        sub = _take(ops_p, slice(start, start + width))
+        keys = op_keys(seed, idx_p[start:start + width])
+        if mesh is not None:
+            sub, keys = jax.device_put((sub, keys), NamedSharding(mesh, PartitionSpec("ops")))
+        parts.append(_batch(spec, sub, keys, int(n_cycles), dict(options), sensors, mesh))
+    if len(parts) == 1:
+        res, out = parts[0]
+    else:
+        res, out = jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *parts)
     if size != n:
         res, out = jax.tree.map(lambda x: x[:n], (res, out))
     if hasattr(sensors, "finish"):
@@ -124,7 +150,7 @@ def iterate_batches(
     *,
     n_cycles: int,
     seed: int,
-    batch_size: int = 64,
+    batch_size: int = LANES,
     indices=None,
     sensors: Sensors | None = None,
     shard: bool | None = None,
@@ -132,8 +158,8 @@ def iterate_batches(
 ) -> Iterator[tuple[np.ndarray, Any, dict[str, Any]]]:
     """Yield `(indices, result, sensor_outputs)` batch by batch over the operating points `indices`.
 
-    `indices` (default all) are the points still to run, e.g. `DatasetWriter.pending()`; every
-    batch has `batch_size` points but the last, which is padded so that one compile serves all.
+    `indices` (default all) are the points still to run, e.g. `DatasetWriter.pending()`. Batches
+    are what is written at a time; they run through the one compiled `simulate_batch` width.
 
     !!! example
         ```python
@@ -151,11 +177,11 @@ def iterate_batches(
         idx = todo[start:start + bs]
         sub = _take(jax.tree.map(jnp.atleast_1d, ops), idx)
         res, out = simulate_batch(spec, sub, n_cycles=n_cycles, seed=seed, indices=idx, sensors=sensors,
-                                  shard=shard, pad_to=bs, **options)
+                                  shard=shard, **options)
         yield idx, res, out
 
 
-def run(spec, ops: OperatingPoint, *, n_cycles: int, seed: int, batch_size: int = 64,
+def run(spec, ops: OperatingPoint, *, n_cycles: int, seed: int, batch_size: int = LANES,
         sensors: Sensors | None = None, shard: bool | None = None, **options):
     """Simulate a whole map in batches and return `(result, sensor_outputs)` over all its points.
 

@@ -95,6 +95,11 @@ def parse_map(text: str, source: str = "<map>") -> MapFile:
     for key in doc:
         if key not in _TOP:
             raise _unknown(source, "", key, _TOP)
+    for key in ("base", "grid", "lhs", "target"):
+        if key in doc and not isinstance(doc[key], dict):
+            raise ValueError(f"{source}: '{key}' must be a table: write [{key}] on its own line, fields below")
+    if "points" in doc and not (isinstance(doc["points"], list) and all(isinstance(p, dict) for p in doc["points"])):
+        raise ValueError(f"{source}: 'points' must be an array of tables: write [[points]] above each point")
     base = _fields(source, "base", doc.get("base", {}))
     base_op = OperatingPoint(**base)
     parts = []
