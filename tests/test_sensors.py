@@ -257,3 +257,30 @@ def test_pitch_error_learning_recovers_injected_errors(ripple, orders, tol):
     e_raw = np.nanstd(raw.speed[1:] / m.omega(mid) - 1)
     e_fix = np.nanstd(fixed.speed[1:] / m.omega(mid) - 1)
     assert e_fix < 0.25 * e_raw
+
+
+def _edges_of_angles(ang_deg, th, w):
+    """Edge times at angles `ang_deg` of a motion with speed w(th) (deg/s) tabulated on th (deg)."""
+    t_th = np.concatenate([[0.0], np.cumsum(np.diff(th) / (0.5 * (w[1:] + w[:-1])))])
+    return np.interp(ang_deg, th, t_th)
+
+
+def test_decode_through_a_speed_ramp_and_a_bounce_edge():
+    pat = je.sensors.wheel_pattern("60-2")
+    n_rev = 40
+    ang = (np.arange(n_rev)[:, None] * 360.0 + pat.tooth_angle_deg[None]).ravel()
+    th = np.linspace(0.0, ang[-1] + 360.0, 200001)
+    # 600 -> 6000 rpm in 40 revolutions with a 15 % half-order ripple on top.
+    w = (600.0 + 5400.0 * th / th[-1]) * 6.0 * (1 + 0.15 * np.cos(np.deg2rad(th) / 2 + 1.0))
+    t = _edges_of_angles(ang, th, w)
+    truth = np.tile(np.arange(58), n_rev)
+    np.testing.assert_array_equal(je.sensors.decode_wheel(t).tooth_index, truth)
+    # A contact-bounce edge splits one tooth: teeth around it go unknown, none is misnumbered.
+    t2 = np.sort(np.concatenate([t, [0.5 * (t[300] + t[301])]]))
+    d2 = je.sensors.decode_wheel(t2)
+    tr2 = np.insert(truth, 301, -5)
+    known = d2.tooth_index >= 0
+    np.testing.assert_array_equal(d2.tooth_index[known], tr2[known])
+    assert (~known).sum() <= 2 * 58 and not known[300:302].any()
+    with pytest.warns(UserWarning, match="float32"):
+        je.sensors.decode_wheel(t.astype(np.float32))

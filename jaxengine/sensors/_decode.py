@@ -1,5 +1,7 @@
 """Decoding a trigger wheel from its edge times alone, as an ECU does (numpy, any length)."""
 
+import warnings
+
 import equinox as eqx
 import numpy as np
 
@@ -44,7 +46,14 @@ class WheelDecoding(eqx.Module):
 
 
 def check_edge_times(edge_times_s, pattern: WheelPattern, name: str = "edge_times_s") -> np.ndarray:
-    t = np.asarray(edge_times_s, dtype=np.float64)
+    given = np.asarray(edge_times_s)
+    t = given.astype(np.float64)
+    if given.dtype == np.float32 and t.size and np.max(np.abs(t)) > 1.0:
+        warnings.warn(
+            f"{name} is float32: beyond 1 s it resolves edges to ~{np.max(np.abs(t)) * 6e-8:.1e} s "
+            "only; pass float64 times (ToothTimes.tooth_time is float64).",
+            stacklevel=3,
+        )
     if t.ndim != 1:
         raise ValueError(f"{name} must be 1-D (one record of edge times), got shape {t.shape}.")
     if not np.all(np.isfinite(t)):
