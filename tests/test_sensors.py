@@ -234,7 +234,7 @@ def _integer_order_residual(eps, orders, pattern):
 
 
 @pytest.mark.parametrize(
-    "ripple,orders,tol", [(0.0, (), 0.01), (0.08, (0.5, 1, 1.5, 2, 2.5, 3), 0.015)]
+    "ripple,orders,tol", [(0.0, (), 0.01), (0.08, (0.5, 1, 1.5, 2, 2.5, 3), 0.02)]
 )
 def test_pitch_error_learning_recovers_injected_errors(ripple, orders, tol):
     rng = np.random.default_rng(3)

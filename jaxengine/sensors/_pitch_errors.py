@@ -25,7 +25,7 @@ def learn_pitch_errors(
     pattern="60-2",
     *,
     ripple_orders=(),
-    block_revolutions: int = 4,
+    block_revolutions: int = 2,
     poly_degree: int = 3,
 ) -> PitchErrors:
     """Learn each tooth's edge error from a record of edge times (paper 002's speed correction).
