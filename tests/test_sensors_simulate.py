@@ -104,3 +104,20 @@ def test_tooth_speed_gradient_through_simulation():
     assert abs(float(fd)) > 0.1  # inertia does change the ripple
     assert abs(float(tangent) - float(fd)) < 1e-6 * abs(float(fd))
     assert abs(float(grad) - float(fd)) < 1e-6 * abs(float(fd))
+
+
+def test_pitch_learning_on_fired_single_cylinder(res):
+    """Injected pitch errors come back from 3 fired cycles at -30/+11 % ripple, up to the integer
+    orders that a ripple repeating each revolution hides."""
+    eps = np.random.default_rng(3).normal(0.0, 0.1, 58)
+    eps -= eps.mean()
+    wheel = je.sensors.ToothedWheel("60-2", offset_deg=-80.0, pitch_error_deg=eps)
+    tt = je.sensors.toothed_wheel(res, wheel, timer_hz=1e6)
+    orders = tuple(0.5 * np.arange(1, 25))
+    learned = je.sensors.learn_pitch_errors(tt.tooth_time, "60-2", ripple_orders=orders)
+    ang = np.deg2rad(je.sensors.wheel_pattern("60-2").tooth_angle_deg)
+    cols = [np.ones(58)] + [f(o * ang) for o in orders if o == int(o) for f in (np.cos, np.sin)]
+    b = np.stack(cols, 1)
+    ref = eps - b @ np.linalg.lstsq(b, eps, rcond=None)[0]
+    assert np.max(np.abs(learned.error_deg - ref)) < 0.04
+    assert np.std(ref) > 0.05  # there is something left to recover

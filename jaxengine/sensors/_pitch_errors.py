@@ -39,7 +39,9 @@ def learn_pitch_errors(
     Learn on data where the motion is smooth between teeth: a coast-down or fuel cut-off, or give
     the engine orders of the speed ripple in `ripple_orders` (4-stroke: multiples of 0.5). A tooth
     error pattern at an integer order listed there cannot be told from a ripple that repeats every
-    revolution, and comes back as zero.
+    revolution, and comes back as zero. Fired data varies from cycle to cycle: keep blocks of one
+    cycle (`block_revolutions=2`, the default) and give the orders up to where the ripple ends
+    (a single cylinder at full load: 0.5 ... 12).
 
     **Arguments:**
     - `edge_times_s`: edge times of one record (s, float64), or a `WheelDecoding`.
