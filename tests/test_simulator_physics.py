@@ -106,13 +106,17 @@ def _mfb50_from_state(res):
 
 # At 600 rpm the valve flows are stiff (the cylinder equalises with the manifold within a
 # fraction of a degree) and 0.5 -> 0.25 deg moves pmax by 0.11 %: the test needs 0.25 deg there.
-@pytest.mark.parametrize("speed_rpm, step", [(600.0, 0.25), (6000.0, 0.5)])
-def test_step_convergence(speed_rpm, step):
-    spec = je.presets.get("dmb-i4")
+@pytest.mark.parametrize("engine, speed_rpm, step", [
+    ("si-1cyl", 600.0, 0.25), ("dmb-i4", 6000.0, 0.5),
+    pytest.param("dmb-i4", 600.0, 0.25, marks=pytest.mark.slow),
+])
+def test_step_convergence(engine, speed_rpm, step):
+    spec = je.presets.get(engine)
     op = je.OperatingPoint(speed_rpm=speed_rpm, intake_pressure_bar=0.9, spark_advance_deg=20.0)
     out = []
     for step in (step, step / 2):
-        res = je.simulate(spec, op, n_cycles=1, key=KEY, step_deg=step, warmup_cycles=2)
+        res = je.simulate(spec, op, n_cycles=1, key=KEY, step_deg=step, warmup_cycles=3,
+                          speed_mode="prescribed")
         assert int(res.result) == 0
         out.append((float(res.pmax_pa[0, 0]), float(res.pmax_deg[0, 0]), _mfb50_from_state(res)))
     (p1, a1, m1), (p2, a2, m2) = out
