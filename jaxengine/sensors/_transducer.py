@@ -3,6 +3,7 @@
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from ._interp import cycle_normal, cycle_uniform
@@ -114,17 +115,26 @@ def _knock(tau, onset, amp, tr):
     return jnp.where(s >= 0.0, amp[:, :, None] * osc, 0.0)
 
 
-def _clean_on_grid(fields, pressure, temperature, phase, tr, key_off, key_knock):
+def _active(x) -> bool:
+    """Whether an effect is on: False only for a concrete zero (then its work is skipped)."""
+    return isinstance(x, jax.core.Tracer) or bool(np.any(np.asarray(x) != 0))
+
+
+def _clean_on_grid(fields, pressure, temperature, phase, tr, key_off, key_knock, on):
     a, time, w, dur = fields
     n_cyc, n_cyl, n_s = pressure.shape
     step = 720.0 / n_s
     p1 = to_cylinder1_axis(pressure, phase, step)
     meas = tr.gain * p1
-    if temperature is not None:
+    if on["shock"]:
         t1 = to_cylinder1_axis(temperature, phase, step)
         meas = meas - tr.gain * tr.thermal_shock_pa * _thermal_shock_state(t1, time, dur, tr)
-    off = tr.offset_pa + tr.offset_std_pa * cycle_normal(key_off, n_cyc, (n_cyl,), p1.dtype)
+    off = jnp.broadcast_to(tr.offset_pa, (n_cyc, n_cyl))
+    if on["offset_std"]:
+        off = off + tr.offset_std_pa * cycle_normal(key_off, n_cyc, (n_cyl,), p1.dtype)
     meas = meas + off[:, :, None]
+    if not on["knock"]:
+        return meas, None, None
     # Knock onset on cylinder 1's axis, timed on the sensor mass's angle-time relation.
     on1 = (tr.knock_onset_deg + phase + 360.0) % 720.0 - 360.0  # [N]
     onset, _ = times_at_angles(a, time, w, dur, on1)  # [C, N]
@@ -134,22 +144,32 @@ def _clean_on_grid(fields, pressure, temperature, phase, tr, key_off, key_knock)
 
 
 @eqx.filter_jit
-def _per_angle(fields, pressure, temperature, phase, tr, key, stride):
+def _per_angle(fields, pressure, temperature, phase, tr, key, stride, on):
     k_off, k_knock, k_noise = jax.random.split(key, 3)
-    meas, onset, amp = _clean_on_grid(fields, pressure, temperature, phase, tr, k_off, k_knock)
+    meas, onset, amp = _clean_on_grid(fields, pressure, temperature, phase, tr, k_off, k_knock, on)
     step = 720.0 / pressure.shape[-1]
-    knock = _knock(fields[1], onset, amp, tr)  # at the grid times, cylinder 1's axis
-    own = from_cylinder1_axis(meas + knock, phase, step)[..., ::stride]
-    return own + tr.noise_pa * cycle_normal(k_noise, own.shape[0], own.shape[1:], own.dtype)
+    if on["knock"]:
+        meas = meas + _knock(fields[1], onset, amp, tr)  # at the grid times, cylinder 1's axis
+    own = from_cylinder1_axis(meas, phase, step)[..., ::stride]
+    if on["noise"]:
+        own = own + tr.noise_pa * cycle_normal(k_noise, own.shape[0], own.shape[1:], own.dtype)
+    return own
 
 
 @eqx.filter_jit
-def _in_time(fields, pressure, temperature, phase, tr, key, first, tau, valid, n):
+def _in_time(fields, pressure, temperature, phase, tr, key, first, tau, valid, n, on):
     k_off, k_knock, k_noise = jax.random.split(key, 3)
-    meas, onset, amp = _clean_on_grid(fields, pressure, temperature, phase, tr, k_off, k_knock)
+    meas, onset, amp = _clean_on_grid(fields, pressure, temperature, phase, tr, k_off, k_knock, on)
     vals = grid_to_time(fields[1], fields[3], meas, first, tau, valid, n)  # [N, n]
-    extra = _knock(tau, onset, amp, tr)  # [C, N, K]
-    extra = extra + tr.noise_pa * cycle_normal(k_noise, extra.shape[0], extra.shape[1:], vals.dtype)
+    if not (on["knock"] or on["noise"]):
+        return vals
+    extra = jnp.zeros((tau.shape[0], pressure.shape[1], tau.shape[1]), vals.dtype)  # [C, N, K]
+    if on["knock"]:
+        extra = extra + _knock(tau, onset, amp, tr)
+    if on["noise"]:
+        extra = extra + tr.noise_pa * cycle_normal(
+            k_noise, extra.shape[0], extra.shape[1:], vals.dtype
+        )
     return vals + scatter_samples(jnp.moveaxis(extra, 1, 0), first, valid, n)
 
 
@@ -199,15 +219,18 @@ def pressure_transducer(
             f"res.pressure must be [cycles, cylinders, samples], got {pressure.shape}."
         )
     temperature = getattr(res, "temperature", None)
-    shock_on = (
-        not isinstance(tr.thermal_shock_pa, jax.core.Tracer) and float(tr.thermal_shock_pa) != 0
-    )
-    if temperature is None and shock_on:
+    # Effects that are concretely zero are skipped (no scan, no draws); a traced one always runs.
+    on = {
+        "shock": _active(tr.thermal_shock_pa),
+        "offset_std": _active(tr.offset_std_pa),
+        "knock": _active(tr.knock_amplitude_pa),
+        "noise": _active(tr.noise_pa),
+    }
+    if temperature is None and on["shock"]:
         raise ValueError(
             "thermal_shock_pa needs res.temperature (gas temperature, K); set thermal_shock_pa=0.0."
         )
-    # Pass the temperature whenever there is one (a zero shock costs a scan, not a recompile).
-    temperature = None if temperature is None else jnp.asarray(temperature)
+    temperature = jnp.asarray(temperature) if on["shock"] else None
     phase = jnp.asarray(res.cylinder_phase_deg)
     n_s = pressure.shape[-1]
     step = 720.0 / n_s
@@ -222,10 +245,10 @@ def pressure_transducer(
                     f"({step} deg): simulate with output_step_deg={resolution_deg} or a divisor."
                 )
             stride = int(round(stride))
-        own = _per_angle(fields, pressure, temperature, phase, tr, key, stride)
+        own = _per_angle(fields, pressure, temperature, phase, tr, key, stride, on)
         return AngleSignal(values=own, angle_deg=jnp.asarray(res.crank_angle_deg)[::stride])
     if rate_hz <= 0:
         raise ValueError(f"rate_hz must be positive (Hz), got {rate_hz}.")
     first, tau, valid, n = sample_plan(fields[3], rate_hz, n_samples, samples_per_cycle)
-    vals = _in_time(fields, pressure, temperature, phase, tr, key, first, tau, valid, n)
+    vals = _in_time(fields, pressure, temperature, phase, tr, key, first, tau, valid, n, on)
     return UniformSignal(values=vals, start_s=0.0, rate_hz=float(rate_hz))
