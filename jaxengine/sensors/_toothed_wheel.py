@@ -39,6 +39,8 @@ class ToothedWheel(eqx.Module):
     - `offset_deg`: crank angle (deg, cylinder-1 axis, the simulator's grid) at which tooth 0's edge
       (the first tooth after the gap) passes the sensor; it passes again 360 deg later.
     - `pitch_error_deg`: machining error of each tooth's edge (deg, [n_teeth], positive = late).
+      A negative error on teeth 0 and 1 also models a Hall sensor whose first teeth after the gap
+      read long (the field at the gap's edge fires tooth 0 early).
 
     !!! example
         ```python
