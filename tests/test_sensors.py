@@ -284,3 +284,24 @@ def test_decode_through_a_speed_ramp_and_a_bounce_edge():
     assert (~known).sum() <= 2 * 58 and not known[300:302].any()
     with pytest.warns(UserWarning, match="float32"):
         je.sensors.decode_wheel(t.astype(np.float32))
+
+
+def test_edge_time_gradient_wrt_wheel_offset():
+    """d t_edge / d offset_deg = (pi/180) / omega at the edge; and a vmap over wheel offsets."""
+    rpm = 2000.0
+    res = synthetic_result(rpm, ripple=0.1, n_cycles=2)
+
+    @jax.jit
+    def t_edges(off):
+        return je.sensors.tooth_edges(res, je.sensors.ToothedWheel("60-2", offset_deg=off))
+
+    g = jax.jacfwd(lambda off: t_edges(off).time_rel_s[1])(10.0)
+    from jaxengine.sensors._synthetic import _motion
+
+    e = t_edges(10.0)
+    t_abs = np.asarray(res.cycle_start_s)[1] + np.asarray(e.time_rel_s[1])
+    omega = _motion(rpm, 0.1, None, None, 0.2).omega(t_abs)
+    np.testing.assert_allclose(np.asarray(g), np.deg2rad(1.0) / omega, rtol=1e-6)
+    offs = jnp.array([10.0, -100.0])
+    vm = jax.vmap(t_edges)(offs)
+    np.testing.assert_allclose(np.asarray(vm.time_rel_s[1]), np.asarray(t_edges(-100.0).time_rel_s))
