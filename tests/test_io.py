@@ -21,7 +21,7 @@ def run():
     spec = je.presets.get("si-1cyl")
     ops = maps.grid(speed_rpm=[1500.0, 3000.0, 4500.0], intake_pressure_bar=[0.7], misfire_rate=[0.2])
     res, sens = maps.simulate_batch(spec, ops, n_cycles=N_CYCLES, seed=3, sensors=maps.DatasetSensors(),
-                                    step_deg=1.0, output_step_deg=2.0, warmup_cycles=1)
+                                    lanes=4, step_deg=1.0, output_step_deg=2.0, warmup_cycles=1)
     return spec, ops, res, sens
 
 

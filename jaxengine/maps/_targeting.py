@@ -49,6 +49,36 @@ class Target(eqx.Module):
     bracketed: Bool[Array, ""]
 
 
+def illinois(f, lo, hi, n_iter: int):
+    """Root of `f` on `[lo, hi]` by `n_iter` steps of Illinois regula falsi (jit, vmap).
+
+    **Returns:** `(x, f(x), bracketed)`; where `f(lo)` and `f(hi)` have the same sign, `x` is the end
+    with the smaller `|f|` and `bracketed` is False.
+    """
+    a, b = lo, hi
+    fa, fb = f(a), f(b)
+    bracketed = fa * fb <= 0
+
+    def body(_, s):
+        a, fa, b, fb = s
+        denom = fb - fa
+        c = jnp.where(denom != 0, (a * fb - b * fa) / jnp.where(denom != 0, denom, 1.0), 0.5 * (a + b))
+        # Stay inside the bracket (regula falsi can overshoot by rounding in float32).
+        c = jnp.clip(c, jnp.minimum(a, b), jnp.maximum(a, b))
+        fc = f(c)
+        flip = fc * fb < 0
+        # Illinois: halve the stale end's value when it is kept, so the bracket shrinks from both sides.
+        a2, fa2 = jnp.where(flip, b, a), jnp.where(flip, fb, 0.5 * fa)
+        done = fb == 0
+        return (jnp.where(done, a, a2), jnp.where(done, fa, fa2), jnp.where(done, b, c), jnp.where(done, fb, fc))
+
+    _, _, b_n, fb_n = jax.lax.fori_loop(0, n_iter, body, (a, fa, b, fb))
+    a_closer = jnp.abs(fa) < jnp.abs(fb)
+    x = jnp.where(bracketed, b_n, jnp.where(a_closer, a, b))
+    err = jnp.where(bracketed, fb_n, jnp.where(a_closer, fa, fb))
+    return x, err, bracketed
+
+
 def solve_target(
     spec,
     op: OperatingPoint,
@@ -105,27 +135,7 @@ def solve_target(
         res = je.simulate(spec, o, n_cycles=n_cycles, key=key, **options)
         return measure(res) - value
 
-    a, b = jnp.asarray(lo, dtype), jnp.asarray(hi, dtype)
-    fa, fb = f(a), f(b)
-    bracketed = fa * fb <= 0
-
-    def body(_, s):
-        a, fa, b, fb = s
-        denom = fb - fa
-        c = jnp.where(denom != 0, (a * fb - b * fa) / jnp.where(denom != 0, denom, 1.0), 0.5 * (a + b))
-        # Stay strictly inside the bracket (regula falsi can land on an end in float32).
-        c = jnp.clip(c, jnp.minimum(a, b), jnp.maximum(a, b))
-        fc = f(c)
-        flip = fc * fb < 0
-        # Illinois: halve the stale end's value when it is kept, so the bracket shrinks from both sides.
-        a2, fa2 = jnp.where(flip, b, a), jnp.where(flip, fb, 0.5 * fa)
-        done = fb == 0
-        return (jnp.where(done, a, a2), jnp.where(done, fa, fa2), jnp.where(done, b, c), jnp.where(done, fb, fc))
-
-    a_n, fa_n, b_n, fb_n = jax.lax.fori_loop(0, n_iter, body, (a, fa, b, fb))
-    a_closer = jnp.abs(fa) < jnp.abs(fb)
-    x = jnp.where(bracketed, b_n, jnp.where(a_closer, a, b))
-    err = jnp.where(bracketed, fb_n, jnp.where(a_closer, fa, fb))
+    x, err, bracketed = illinois(f, jnp.asarray(lo, dtype), jnp.asarray(hi, dtype), n_iter)
     solved = eqx.tree_at(lambda p: getattr(p, vary), op, x)
     return Target(op=solved, achieved=err + value, error=err, bracketed=bracketed)
 
