@@ -1,5 +1,7 @@
 """Toothed wheel, decoding, per-tooth speed, up-sampling, pitch-error learning (issue 3, item 1)."""
 
+import zlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -135,7 +137,7 @@ _CASES = [  # pattern, first-tooth read-long factor (the gap's edge magnetics)
 def test_gap_found_at_right_tooth_random_phases(pattern, long_first):
     """Random wheel phases at 600-6000 rpm under a +-15 % single-cylinder ripple, 1 MHz timer and
     jitter, with the first teeth after the gap reading long: every tooth numbered right."""
-    rng = np.random.default_rng(abs(hash(pattern)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(pattern.encode()))
     pat = je.sensors.wheel_pattern(pattern)
     eps = np.zeros(pat.n_teeth)
     # Tooth 0's edge comes early: the interval after the gap reads (1 + long_first) pitches.
@@ -281,7 +283,7 @@ def test_decode_through_a_speed_ramp_and_a_bounce_edge():
     tr2 = np.insert(truth, 301, -5)
     known = d2.tooth_index >= 0
     np.testing.assert_array_equal(d2.tooth_index[known], tr2[known])
-    assert (~known).sum() <= 2 * 58 and not known[300:302].any()
+    assert (~known).sum() <= 2 * 58 + 2 and not known[300:303].any()  # a revolution either side
     with pytest.warns(UserWarning, match="float32"):
         je.sensors.decode_wheel(t.astype(np.float32))
 

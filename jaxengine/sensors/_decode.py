@@ -12,9 +12,6 @@ from ._pattern import WheelPattern, wheel_pattern
 # local speed reference that a gap, the long teeth after it and a +-15 % in-cycle ripple barely
 # move.
 _HALF_WINDOW = 3
-# A tooth alignment is accepted if, over one revolution either side of an edge, it explains every
-# gap / no-gap decision but this many, and the next best alignment does worse by at least 2.
-_TOLERATED_MISMATCHES = 1
 _CHUNK = 20000
 
 
@@ -74,48 +71,77 @@ def check_edge_times(edge_times_s, pattern: WheelPattern, name: str = "edge_time
 
 
 def _normalised_intervals(t: np.ndarray) -> np.ndarray:
-    """r_i = (t_i - t_{i-1}) / median of neighbouring intervals; NaN for edge 0."""
+    """r_i = (t_i - t_{i-1}) / median of neighbouring intervals; NaN for edge 0.
+
+    The 2 _HALF_WINDOW neighbours are the nearest ones, the window sliding inwards at the
+    record's ends so that it never shrinks.
+    """
     dt = np.diff(t)
     n = dt.size
-    w = _HALF_WINDOW
-    padded = np.concatenate([np.full(w, np.nan), dt, np.full(w, np.nan)])
-    shifts = [padded[w + s : w + s + n] for s in range(-w, w + 1) if s != 0]
-    ref = np.nanmedian(np.stack(shifts), axis=0)
+    w = min(_HALF_WINDOW, (n - 1) // 2)
+    j = np.arange(n)
+    start = np.clip(j - w, 0, max(n - 2 * w - 1, 0))
+    idx = start[:, None] + np.arange(2 * w + 1)[None, :]  # [n, 2w+1], includes j itself
+    vals = dt[np.minimum(idx, n - 1)]
+    vals = np.where(idx == j[:, None], np.nan, vals)
+    ref = np.nanmedian(vals, axis=1)
     return np.concatenate([[np.nan], dt / ref])
 
 
-def _classify(r: np.ndarray, pattern: WheelPattern) -> np.ndarray:
-    """Missing positions read from each normalised interval (nearest of the pattern's gap sizes)."""
-    sizes = np.unique(np.concatenate([[0], pattern.gap_before]))
-    cls = sizes[np.argmin(np.abs(np.nan_to_num(r, nan=1.0)[:, None] - (1.0 + sizes)[None, :]), 1)]
-    cls = cls.astype(np.int64)
-    cls[~np.isfinite(r)] = -1  # unknown: matches anything
-    return cls
+def _one_sided_best(cs, lo, a, b):
+    """Best alignment and its margin over the window [a, b) of each edge (cumsum `cs` [n, L+1])."""
+    cost = cs[:, b - lo] - cs[:, a - lo]  # [alignments, edges]
+    order = np.argsort(cost, axis=0, kind="stable")
+    best = np.take_along_axis(cost, order[:1], 0)[0]
+    second = np.take_along_axis(cost, order[1:2], 0)[0] if cost.shape[0] > 1 else best + np.inf
+    return order[0], second - best
 
 
-def _align(cls: np.ndarray, pattern: WheelPattern) -> np.ndarray:
-    """Tooth index per edge from the gap decisions: the alignment that best explains a window of
-    one revolution either side; -1 where no alignment is clearly best."""
+def _align(r: np.ndarray, pattern: WheelPattern) -> np.ndarray:
+    """Tooth index per edge from the normalised intervals.
+
+    Alignment p numbers edge i as tooth (i + p) mod n and costs sum (log r_i - log(1 + M_k))^2.
+    An edge gets the alignment that is clearly best over the revolution before it *and* over the
+    revolution after it; where the two disagree (a lost or extra edge within a revolution) or
+    neither is clear, it is unknown (-1). Only predicted gap positions tell alignments apart, so
+    the in-cycle ripple (common to all) does not enter the margin.
+    """
     n = pattern.n_teeth
-    expect = pattern.gap_before
-    n_e = cls.size
+    expect = np.log1p(pattern.gap_before.astype(np.float64))
+    n_e = r.size
+    # Bounded log ratio, so a bounce edge or a stall costs like one misread gap, not more.
+    lr = np.clip(np.log(np.nan_to_num(r, nan=1.0)), np.log(0.3), expect.max() + 0.7)
+    known_r = np.isfinite(r)
+    gap_cost = np.log1p(float(pattern.gap_before[pattern.gap_before > 0].min())) ** 2
+    margin = 0.25 * gap_cost
+    # An interval further than half the smallest gap's log ratio from its expected value (for
+    # 36-1 a tooth 41 % long, for 60-2 73 %; an extra edge, a lost one) is a misfit; no numbering
+    # within a revolution of one.
+    misfit = 0.25 * gap_cost
     out = np.full(n_e, -1, dtype=np.int64)
     p = np.arange(n)[:, None]
     for s0 in range(0, n_e, _CHUNK):
-        lo, hi = max(0, s0 - n), min(n_e, s0 + _CHUNK + n)
+        lo, hi = max(0, s0 - n), min(n_e, s0 + _CHUNK + n + 1)
         i = np.arange(lo, hi)[None, :]
-        c = cls[lo:hi][None, :]
-        mism = ((c >= 0) & (c != expect[(i + p) % n])).astype(np.int32)
-        cs = np.concatenate([np.zeros((n, 1), np.int32), np.cumsum(mism, axis=1)], axis=1)
+        cost = np.where(known_r[lo:hi][None, :], (lr[lo:hi][None, :] - expect[(i + p) % n]) ** 2, 0)
+        cs = np.concatenate([np.zeros((n, 1)), np.cumsum(cost, axis=1)], axis=1)
+        bad = np.concatenate([np.zeros((n, 1)), np.cumsum(cost > misfit, axis=1)], axis=1)
         centre = np.arange(s0, min(s0 + _CHUNK, n_e))
-        a = np.clip(centre - n, lo, hi) - lo
-        b = np.clip(centre + n + 1, lo, hi) - lo
-        cost = cs[:, b] - cs[:, a]  # [alignments, edges]
-        order = np.argsort(cost, axis=0, kind="stable")
-        best = np.take_along_axis(cost, order[:1], 0)[0]
-        second = np.take_along_axis(cost, order[1:2], 0)[0] if n > 1 else best + 99
-        ok = (best <= _TOLERATED_MISMATCHES) & (second - best >= 2)
-        out[centre] = np.where(ok, (centre + order[0]) % n, -1)
+        # One revolution each side (n + 1 edges, the centre included); a side cut short by the
+        # record's end borrows from the other so that both still span a revolution.
+        a_left = np.maximum(centre - n, 0)
+        b_right = np.minimum(centre + n + 1, n_e)
+        b_left = np.maximum(centre + 1, np.minimum(a_left + n + 1, n_e))
+        a_right = np.minimum(centre, np.maximum(b_right - n - 1, 0))
+        p_l, m_l = _one_sided_best(cs, lo, a_left, b_left)
+        p_r, m_r = _one_sided_best(cs, lo, a_right, b_right)
+        # And it must explain every interval within a revolution either side (the record's own
+        # range, nothing borrowed): a lost or extra edge there, even two that cancel, reads as a
+        # misfit and leaves the edge unknown.
+        a_all, b_all = np.maximum(centre - n, 0) - lo, np.minimum(centre + n + 1, n_e) - lo
+        misfits = bad[p_l, b_all] - bad[p_l, a_all]
+        ok = (p_l == p_r) & (m_l >= margin) & (m_r >= margin) & (misfits == 0)
+        out[centre] = np.where(ok, (centre + p_l) % n, -1)
     return out
 
 
@@ -128,11 +154,11 @@ def _ambiguous(pattern: WheelPattern) -> bool:
 def decode_wheel(edge_times_s, pattern="60-2", *, pitch_error_deg=None) -> WheelDecoding:
     """Find the gap and number the teeth of a trigger wheel from its edge times alone.
 
-    Each interval is divided by the median of its neighbours, read as a gap of M missing teeth when
-    nearest to M + 1, and the tooth numbering is the alignment of the pattern that explains those
-    readings over a revolution either side (one misreading tolerated). This holds through the
-    speed ripple of a single cylinder at full load (+-15 % in a cycle) and long first teeth after
-    the gap, and drops to -1 around lost or extra edges, resynchronising at the next gap.
+    Each interval is divided by the median of its neighbours; the tooth numbering is the alignment
+    of the pattern whose gaps (M missing teeth: ratio M + 1) best explain those ratios, in log
+    least squares, over the revolution before an edge and over the one after it alike. This holds
+    through the speed ripple of a single cylinder at full load (-30/+11 % in a cycle) and long
+    first teeth after the gap, and gives -1 within a revolution of a lost or extra edge.
 
     **Arguments:**
     - `edge_times_s`: 1-D edge times of one record (s; numpy float64 recommended), strictly
@@ -177,7 +203,7 @@ def decode_wheel(edge_times_s, pattern="60-2", *, pitch_error_deg=None) -> Wheel
                 "teeth: give one error per tooth (deg)."
             )
     r = _normalised_intervals(t)
-    idx = _align(_classify(r, pat), pat)
+    idx = _align(r, pat)
     known = idx >= 0
     n = pat.n_teeth
     gap_index = np.nonzero(known & (pat.gap_before[np.maximum(idx, 0)] > 0))[0]
