@@ -267,7 +267,7 @@ def _edges_of_angles(ang_deg, th, w):
     return np.interp(ang_deg, th, t_th)
 
 
-def test_decode_through_a_speed_ramp_and_a_bounce_edge():
+def test_decode_through_a_speed_ramp_and_lost_or_extra_edges():
     pat = je.sensors.wheel_pattern("60-2")
     n_rev = 40
     ang = (np.arange(n_rev)[:, None] * 360.0 + pat.tooth_angle_deg[None]).ravel()
@@ -284,6 +284,14 @@ def test_decode_through_a_speed_ramp_and_a_bounce_edge():
     known = d2.tooth_index >= 0
     np.testing.assert_array_equal(d2.tooth_index[known], tr2[known])
     assert (~known).sum() <= 2 * 58 + 2 and not known[300:303].any()  # a revolution either side
+    # A lost edge and an extra one 20 teeth apart cancel in the count: still none misnumbered.
+    t3 = np.delete(t, 500)
+    t3 = np.sort(np.concatenate([t3, [0.5 * (t3[520] + t3[521])]]))
+    tr3 = np.insert(np.delete(truth, 500), 521, -5)
+    d3 = je.sensors.decode_wheel(t3)
+    k3 = d3.tooth_index >= 0
+    np.testing.assert_array_equal(d3.tooth_index[k3], tr3[k3])
+    assert not k3[495:530].any() and k3.sum() > t3.size - 4 * 58
     with pytest.warns(UserWarning, match="float32"):
         je.sensors.decode_wheel(t.astype(np.float32))
 
