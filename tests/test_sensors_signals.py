@@ -64,6 +64,15 @@ def test_cam_phase_places_teeth_in_the_cycle(cam_deg):
             ph.cycle - ph.cycle.min(), tt.tooth_cycle - tt.tooth_cycle.min()
         )
         np.testing.assert_array_equal(ph.revolution_in_cycle, (tt.tooth_angle_deg >= 0).astype(int))
+        # Across a lost edge (and the unknown revolution around it) the phase holds.
+        drop = tt.tooth_time.size // 2
+        dg = je.sensors.decode_wheel(np.delete(tt.tooth_time, drop))
+        pg = je.sensors.engine_phase(dg, ct.cam_time, wheel_offset_deg=off, cam=cam)
+        ok = dg.tooth_index >= 0
+        assert ok.sum() > tt.tooth_time.size - 3 * 58
+        truth = np.delete(tt.tooth_angle_deg, drop)
+        np.testing.assert_allclose(pg.crank_angle_deg[ok], truth[ok], atol=1e-6)
+        assert np.isnan(pg.crank_angle_deg[~ok]).all()
     with pytest.raises(ValueError, match="same in both crank revolutions"):
         je.sensors.engine_phase(
             dec, ct.cam_time, wheel_offset_deg=off, cam=je.sensors.CamWheel(edge_deg=[-300.0, 60.0])

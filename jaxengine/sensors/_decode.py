@@ -145,6 +145,25 @@ def _align(r: np.ndarray, pattern: WheelPattern) -> np.ndarray:
     return out
 
 
+def _revolutions(idx: np.ndarray, n: int) -> np.ndarray:
+    """Revolution of each known edge: counted at every tooth 0 (edges before the first tooth 0 are
+    revolution -1), and carried across an unknown stretch by the edge count, rounded to the
+    tooth numbers on both sides (so a lost or extra edge there does not slip a revolution)."""
+    known = np.nonzero(idx >= 0)[0]
+    count = np.full(idx.size, -1, dtype=np.int64)
+    if known.size == 0:
+        return count
+    # Absolute tooth count c = n * rev + tooth. Between known edges j-1 and j it grows by the edge
+    # count, corrected to the nearest value that lands on tooth idx_j.
+    first = idx[known[0]]
+    c0 = first - n if first > 0 else 0
+    step = np.diff(known)
+    slip = (idx[known[1:]] - idx[known[:-1]] - step + n // 2) % n - n // 2
+    c = c0 + np.concatenate([[0], np.cumsum(step + slip)])
+    count[known] = np.floor_divide(c, n)
+    return count
+
+
 def _ambiguous(pattern: WheelPattern) -> bool:
     """True if some rotation of the gap sequence reproduces it (the gaps cannot be told apart)."""
     g = pattern.gap_before
@@ -217,8 +236,7 @@ def decode_wheel(edge_times_s, pattern="60-2", *, pitch_error_deg=None) -> Wheel
     dt = np.concatenate([[np.nan], np.diff(t)])
     speed = np.where(consecutive, np.deg2rad(dtheta) / dt, np.nan)
 
-    # Revolutions count at every tooth 0; edges before the first tooth 0 belong to revolution -1.
-    rev = np.cumsum(known & (idx == 0)) - 1
+    rev = _revolutions(idx, n)
     angle = np.where(known, 360.0 * rev + pat.tooth_angle_deg[k] + eps[k], np.nan)
     rev = np.where(known, rev, -1)
     return WheelDecoding(
