@@ -24,8 +24,10 @@ def _field_names(obj: Any) -> tuple[str, ...]:
     return tuple(f.name for f in dataclasses.fields(obj))
 
 
-def flatten(obj: Any, prefix: str = "") -> tuple[dict[str, np.ndarray], dict[str, str], dict[str, Any]]:
+def flatten(obj: Any, prefix: str = "", keep=None) -> tuple[dict[str, np.ndarray], dict[str, str], dict[str, Any]]:
     """Walk the dataclass fields of `obj` (an `eqx.Module`, nested Modules included).
+
+    `keep` (a set of top-level field names) leaves the other fields out.
 
     **Returns:** `(arrays, classes, statics)`: `arrays` maps `"wiebe/start_deg"`-style paths to numpy
     arrays; `classes` maps each node's path (`""` for the root) to `"module:qualname"`; `statics` maps
@@ -35,6 +37,8 @@ def flatten(obj: Any, prefix: str = "") -> tuple[dict[str, np.ndarray], dict[str
     classes = {prefix: class_path(obj)}
     statics: dict[str, Any] = {}
     for name in _field_names(obj):
+        if keep is not None and name not in keep:
+            continue  # before converting: a left-out field costs no copy
         value = getattr(obj, name, None)
         path = f"{prefix}/{name}" if prefix else name
         if value is None:

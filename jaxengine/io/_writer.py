@@ -4,7 +4,6 @@ import os
 from collections.abc import Sequence
 from typing import Any
 
-import jax
 import numpy as np
 
 from .._operating_point import OPERATING_POINT_FIELDS
@@ -30,15 +29,12 @@ def flatten_outputs(result: Any, sensors: dict[str, Any] | None, fields: Sequenc
 
     `fields` keeps only those top-level result fields (all sensor outputs are kept).
     """
-    arrays, classes, statics = _tree.flatten(result, "result")
     if fields is not None:
-        unknown = set(fields) - {p.split("/")[1] for p in arrays}
+        names = set(_tree._field_names(result))
+        unknown = set(fields) - names
         if unknown:
-            raise ValueError(
-                f"fields={sorted(unknown)} are not result fields; choose from "
-                f"{sorted({p.split('/')[1] for p in arrays})}"
-            )
-        arrays = {p: a for p, a in arrays.items() if p.split("/")[1] in fields}
+            raise ValueError(f"fields={sorted(unknown)} are not result fields; choose from {sorted(names)}")
+    arrays, classes, statics = _tree.flatten(result, "result", keep=None if fields is None else set(fields))
     for name, out in (sensors or {}).items():
         if _tree._is_node(out):
             a, c, s = _tree.flatten(out, f"sensors/{name}")
@@ -137,10 +133,10 @@ class DatasetWriter:
         """Write one batch (`result` with leading axis `len(indices)`) and flush it to disk."""
         indices = np.asarray(indices)
         order = np.argsort(indices)
-        result, sensors = jax.device_get((result, sensors))
         arrays, classes, statics = flatten_outputs(result, sensors, self.fields)
-        arrays = {p: np.asarray(a)[order] for p, a in arrays.items()}
-        indices = indices[order]
+        if np.any(order != np.arange(len(order))):
+            arrays = {p: a[order] for p, a in arrays.items()}
+            indices = indices[order]
         if not self.exists:
             tmp = self.path + ".tmp"
             layout = {p: (a.shape[1:], a.dtype) for p, a in arrays.items()}

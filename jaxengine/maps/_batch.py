@@ -139,7 +139,6 @@ def simulate_batch(
     if size != n:
         res, out = jax.tree.map(lambda x: x[:n], (res, out))
     if hasattr(sensors, "finish"):
-        res = jax.device_get(res)
         out = sensors.finish(res, jax.device_get(out))
     return res, out
 
