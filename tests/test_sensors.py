@@ -315,3 +315,18 @@ def test_edge_time_gradient_wrt_wheel_offset():
     offs = jnp.array([10.0, -100.0])
     vm = jax.vmap(t_edges)(offs)
     np.testing.assert_allclose(np.asarray(vm.time_rel_s[1]), np.asarray(t_edges(-100.0).time_rel_s))
+
+
+def test_upsample_leaves_unknown_stretches_nan():
+    res = synthetic_result(1500.0, ripple=0.1, n_cycles=4)
+    tt = je.sensors.toothed_wheel(res, timer_hz=None)
+    dec = je.sensors.decode_wheel(np.delete(tt.tooth_time, 200))
+    up = je.sensors.upsample_speed(dec.time_s, dec.speed, rate_hz=10240.0)
+    v = np.asarray(up.values)
+    hole = np.isnan(v)
+    t = up.time_s()
+    unknown_t = dec.time_s[dec.tooth_index < 0]
+    # The NaN samples lie in the unknown stretch, which spans ~2 revolutions (80 ms at 1500 rpm).
+    assert hole.any() and not hole[:100].any()
+    assert unknown_t.min() - 0.01 < t[hole].min() and t[hole].max() < unknown_t.max() + 0.01
+    assert 0.05 < hole.sum() / 10240.0 < 0.09

@@ -36,7 +36,8 @@ def upsample_speed(
     **Arguments:**
     - `time_s`: edge times (s) [n_edges]; numpy float64 for a record, or relative times under jit.
     - `speed`: per-tooth speed [n_edges] (rad/s) from [`jaxengine.sensors.decode_wheel`][]; NaN
-      entries (unknown teeth) are dropped for concrete input.
+      entries (unknown teeth) are dropped for concrete input, and output samples in a stretch
+      of them (a knot interval over 6 median intervals), or outside the knots, are NaN.
     - `rate_hz`: output rate (Hz).
     - `knots`: `"mid"` places each tooth speed at the middle of its interval (the mean speed over
       it, second-order accurate); `"edge"` at the interval's closing edge t_i, as eq. 12 reads.
@@ -90,6 +91,12 @@ def upsample_speed(
             jnp.asarray(h),
             jnp.asarray((tn - kt[i]) / h),
         )
+        # Where teeth are missing from the speed (unknown stretches of a decoding), a knot interval
+        # spans many teeth: leave those samples NaN rather than bridge them with one cubic. So do
+        # samples outside the knots.
+        hole = (h > 6.0 * np.median(hk)) | (tn < kt[0]) | (tn > kt[-1])
+        if hole.any():
+            vals = jnp.where(jnp.asarray(hole), jnp.nan, vals)
         return UniformSignal(values=vals, start_s=t0, rate_hz=float(rate_hz))
     # Traced: times relative to a reference the caller keeps; all in the input dtype.
     if n_samples is None:
