@@ -30,7 +30,8 @@ class WheelDecoding(eqx.Module):
       time (rad/s); NaN where either edge is unknown. Pitch errors, when given, are corrected.
     - `angle_deg`: wheel angle of the edge unwrapped over the record (deg; revolutions counted at
       tooth 0, the first known revolution is 0); NaN where unknown.
-    - `revolution`: revolution counter per edge (-1 where unknown).
+    - `revolution`: revolution counter per edge: 0 for the first known edge's revolution, +1 at
+      every tooth 0 (carried across unknown stretches); -1 where unknown.
     """
 
     time_s: np.ndarray = eqx.field(converter=_f64)
@@ -146,17 +147,16 @@ def _align(r: np.ndarray, pattern: WheelPattern) -> np.ndarray:
 
 
 def _revolutions(idx: np.ndarray, n: int) -> np.ndarray:
-    """Revolution of each known edge: counted at every tooth 0 (edges before the first tooth 0 are
-    revolution -1), and carried across an unknown stretch by the edge count, rounded to the
-    tooth numbers on both sides (so a lost or extra edge there does not slip a revolution)."""
+    """Revolution of each known edge: 0 for the first known edge's, +1 at every tooth 0, carried
+    across an unknown stretch by the edge count, rounded to the tooth numbers on both sides (so a
+    lost or extra edge there does not slip a revolution); -1 for unknown edges."""
     known = np.nonzero(idx >= 0)[0]
     count = np.full(idx.size, -1, dtype=np.int64)
     if known.size == 0:
         return count
     # Absolute tooth count c = n * rev + tooth. Between known edges j-1 and j it grows by the edge
     # count, corrected to the nearest value that lands on tooth idx_j.
-    first = idx[known[0]]
-    c0 = first - n if first > 0 else 0
+    c0 = idx[known[0]]
     step = np.diff(known)
     slip = (idx[known[1:]] - idx[known[:-1]] - step + n // 2) % n - n // 2
     c = c0 + np.concatenate([[0], np.cumsum(step + slip)])
