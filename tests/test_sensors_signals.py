@@ -158,6 +158,17 @@ def test_float32_default_mode_subprocess():
         assert err < 2e-7, err
         dec = je.sensors.decode_wheel(tt.tooth_time)
         assert np.array_equal(dec.tooth_index, tt.tooth_index)
+        up = je.sensors.upsample_speed(dec.time_s, dec.speed, rate_hz=5000.0)
+        assert up.values.dtype == np.float32 and np.isfinite(np.asarray(up.values)).all()
+        om = je.sensors.resample_to_time(res, 'omega', rate_hz=20000.0)
+        from jaxengine.sensors._synthetic import _motion
+        w = _motion(600.0, 0.15, None, None, 0.2).omega(om.time_s())
+        assert np.max(np.abs(np.asarray(om.values) / w - 1)) < 1e-4
+        pt = je.sensors.pressure_transducer(res, je.sensors.PressureTransducer(noise_pa=1e3),
+                                            key=jax.random.key(0), rate_hz=20000.0)
+        assert pt.values.dtype == np.float32 and pt.values.shape == (1, om.values.shape[0])
+        enc = je.sensors.optical_encoder(res, resolution_deg=0.1)
+        assert enc.speed.dtype == np.float32
         print('ok', err)
         """
     )
