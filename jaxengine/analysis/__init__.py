@@ -27,7 +27,12 @@ from ._features import (
     peak_pressure as peak_pressure,
 )
 from ._tdc import tdc_estimate as tdc_estimate, tdc_offset as tdc_offset, TdcEstimate as TdcEstimate
-from ._heat_release import heat_release as heat_release, HeatRelease as HeatRelease
+from ._heat_release import (
+    heat_release as heat_release,
+    HeatRelease as HeatRelease,
+    HeatReleaseMfb as HeatReleaseMfb,
+    mfb_from_heat_release as mfb_from_heat_release,
+)
 from ._wiebe_fit import wiebe_from_mfb as wiebe_from_mfb, WiebeFit as WiebeFit
 from ._averaging import casma as casma, moving_average as moving_average
 from ._knock import knock as knock, Knock as Knock

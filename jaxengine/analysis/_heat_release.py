@@ -104,3 +104,50 @@ def heat_release(pressure_pa, volume_m3, crank_angle_deg, *, bore_m, stroke_m, s
     f = lambda x: jnp.asarray(x, p.dtype)
     return _heat_release(p, v, t, f(bore_m), f(stroke_m), f(speed_rpm), mass, f(t_ref_k),
                          f(t_wall_k), f(woschni_c1), f(woschni_c2), region, compression)
+
+
+class HeatReleaseMfb(eqx.Module):
+    """MFB from a cumulative heat release: `mfb` [..., n], `mfb10_deg`, `mfb50_deg`, `mfb90_deg`
+    [...] (deg after firing TDC)."""
+
+    mfb: Float[Array, "... n"]
+    mfb10_deg: Float[Array, "..."]
+    mfb50_deg: Float[Array, "..."]
+    mfb90_deg: Float[Array, "..."]
+
+
+@jax.jit
+def _hr_mfb(q, theta):
+    from ._rassweiler_whitrow import _first_crossing
+
+    imax = jnp.argmax(q, axis=-1)
+    before = theta <= theta[imax][..., None]
+    n = q.shape[-1]
+    big = jnp.asarray(jnp.finfo(q.dtype).max, q.dtype)
+    imin = n - 1 - jnp.argmin(jnp.where(before, q, big)[..., ::-1], axis=-1)
+    q0 = jnp.take_along_axis(q, imin[..., None], axis=-1)
+    q1 = jnp.take_along_axis(q, imax[..., None], axis=-1)
+    x = jnp.clip((q - q0) / jnp.maximum(q1 - q0, 1e-30), 0.0, 1.0)
+    x = jnp.where(theta < theta[imin][..., None], 0.0, jnp.where(before, x, 1.0))
+    return HeatReleaseMfb(mfb=x, mfb10_deg=_first_crossing(x, theta, 0.1),
+                          mfb50_deg=_first_crossing(x, theta, 0.5),
+                          mfb90_deg=_first_crossing(x, theta, 0.9))
+
+
+def mfb_from_heat_release(heat_j, crank_angle_deg) -> HeatReleaseMfb:
+    """Mass fraction burned from a cumulative heat release [..., n] (J, e.g.
+    `heat_release(...).gross_j`): zero at its last minimum before its maximum, one at the maximum.
+
+    !!! example
+        ```python
+        import numpy as np, jaxengine as je
+        from jaxengine.analysis import synthetic_cycle
+        th = np.arange(-360.0, 360.0, 1.0)
+        tr = synthetic_cycle(th)
+        hr = je.analysis.heat_release(tr["pressure"], tr["volume"], th, bore_m=0.0805,
+                                      stroke_m=0.0674, speed_rpm=2000.0)
+        float(je.analysis.mfb_from_heat_release(hr.net_j, th).mfb50_deg)
+        ```
+    """
+    q, t = check_trace(heat_j, None, crank_angle_deg)
+    return _hr_mfb(q, t)

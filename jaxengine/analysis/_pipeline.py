@@ -65,7 +65,7 @@ def _one(p, v, theta, p_int, *, peg, peg_window, n_peg, region, compression, spa
         pr = _casma(pr, smooth)
     pmax, pmax_deg = _parabolic_peak(pr, tr)
     rate, rate_deg = _parabolic_peak(jnp.gradient(pr, tr), tr)
-    rw = _rw(pr, vr, tr, region, compression, 5.0, 30.0, ITERATIONS, 0.1)
+    rw = _rw(pr, vr, tr, region, compression, 5.0, 360.0, ITERATIONS, 0.1)
     return CycleFeatures(
         imep_pa=net, gross_imep_pa=gross, pmep_pa=gross - net, pmax_pa=pmax, pmax_deg=pmax_deg,
         max_rise_rate_pa_per_deg=rate, max_rise_rate_deg=rate_deg, mfb5_deg=rw.mfb5_deg,

@@ -125,12 +125,13 @@ def _rw(p, v, theta, region, compression, margin, expansion_len, iterations, mis
     comp_lo, comp_hi = compression
     comp_mask0 = (theta >= comp_lo) & (theta <= comp_hi)
     n_c = _slope_fit(lnp, lnv, comp_mask0)
-    exp_mask0 = (theta >= hi - expansion_len) & (theta <= hi)
+    exp_mask0 = (theta >= hi - 30.0) & (theta <= hi)
     n_e = _slope_fit(lnp, lnv, exp_mask0)
-    for _ in range(iterations):
-        dq, cum = combustion_steps(n_c, n_e)
-        isoc, ieoc = soc_eoc(dq, cum)
-        soc, eoc = theta[isoc], theta[ieoc]
+    def masked_mean(x, mask):
+        w = mask.astype(dtype)
+        return jnp.sum(x * w, axis=-1) / jnp.maximum(jnp.sum(w, axis=-1), 1.0)
+
+    def windows(soc, eoc):
         # Compression window ends `margin` before SOC (at least 15 deg long); the expansion
         # window starts `margin` after EOC (at least 10 deg long, inside the region).
         c_hi = jnp.maximum(jnp.minimum(soc - margin, comp_hi), comp_lo + 15.0)
@@ -138,17 +139,51 @@ def _rw(p, v, theta, region, compression, margin, expansion_len, iterations, mis
         e_lo = jnp.minimum(eoc + margin, hi - 10.0)
         e_hi = jnp.minimum(e_lo + expansion_len, hi)
         exp_mask = (theta >= e_lo[..., None]) & (theta <= e_hi[..., None])
-        n_c = _slope_fit(lnp, lnv, comp_mask)
-        n_e = _slope_fit(lnp, lnv, exp_mask)
+        return comp_mask, exp_mask
+
+    def normalise(cum, comp_mask, exp_mask):
+        # Zero and one are the means of the cumulative rise over the compression and expansion
+        # windows (flat there once the indices fit), not single samples: noise averages out.
+        # zero: the last 10 deg of the compression window (closest to SOC: with heat loss the
+        # compression rise drifts slightly, so a far-away baseline would delay the SOC)
+        c_end = jnp.max(jnp.where(comp_mask, theta, -jnp.inf), axis=-1, keepdims=True)
+        base = masked_mean(cum, comp_mask & (theta >= c_end - 10.0))
+        total = masked_mean(cum, exp_mask) - base
+        x = (cum - base[..., None]) / jnp.where(total > 0, total, 1.0)[..., None]
+        return x, total
+
+    def crossings(x):
+        # SOC: the last sample below 0.1 % before the 50 % point; EOC: the first at or above
+        # 99.9 % after it (the region end if the curve never gets there).
+        i50 = jnp.argmax((x >= 0.5) & inside, axis=-1)
+        idx = jnp.arange(x.shape[-1])
+        low = (x < 0.001) & (idx < i50[..., None])
+        isoc = jnp.where(jnp.any(low, axis=-1),
+                         x.shape[-1] - 1 - jnp.argmax(low[..., ::-1], axis=-1), 0)
+        high = (x >= 0.999) & (idx > i50[..., None]) & inside
+        ieoc = jnp.where(jnp.any(high, axis=-1), jnp.argmax(high, axis=-1),
+                         jnp.argmax(jnp.where(inside, theta, -jnp.inf)))
+        return isoc, ieoc
+
     dq, cum = combustion_steps(n_c, n_e)
     isoc, ieoc = soc_eoc(dq, cum)
+    comp_mask, exp_mask = windows(theta[isoc], theta[ieoc])
+    for _ in range(iterations):
+        n_c = _slope_fit(lnp, lnv, comp_mask)
+        n_e = _slope_fit(lnp, lnv, exp_mask)
+        dq, cum = combustion_steps(n_c, n_e)
+        x, _ = normalise(cum, comp_mask, exp_mask)
+        # The windows follow SOC/EOC extrapolated from the steep 10 % and 90 % crossings (a
+        # Wiebe law with m ~ 2: SOC ~ MFB10 - 0.5 B, EOC ~ MFB90 + 0.7 B, B the 10-90 %
+        # duration): single low/high crossings would wander with the noise.
+        t10, t90 = _first_crossing(x, theta, 0.1), _first_crossing(x, theta, 0.9)
+        b = jnp.clip(t90 - t10, 2.0, 120.0)
+        comp_mask, exp_mask = windows(t10 - 0.5 * b, t90 + 0.7 * b)
+    x, total = normalise(cum, comp_mask, exp_mask)
+    isoc, ieoc = crossings(x)
     soc, eoc = theta[isoc], theta[ieoc]
-    c_soc = jnp.take_along_axis(cum, isoc[..., None], axis=-1)
-    c_eoc = jnp.take_along_axis(cum, ieoc[..., None], axis=-1)
-    total = (c_eoc - c_soc)[..., 0]
     misfire = total < misfire_threshold * pref
-    mfb = (cum - c_soc) / jnp.where(total > 0, total, 1.0)[..., None]
-    mfb = jnp.where(theta < soc[..., None], 0.0, jnp.where(theta > eoc[..., None], 1.0, mfb))
+    mfb = jnp.where(theta < soc[..., None], 0.0, jnp.where(theta > eoc[..., None], 1.0, x))
     mfb = jnp.where(misfire[..., None], 0.0, jnp.clip(mfb, 0.0, 1.0)).astype(dtype)
     nan = jnp.asarray(jnp.nan, dtype)
     mfb_full = mfb
@@ -174,7 +209,7 @@ def _rw(p, v, theta, region, compression, margin, expansion_len, iterations, mis
 
 
 def rassweiler_whitrow(pressure_pa, volume_m3, crank_angle_deg, *, region_deg=(-90.0, 130.0),
-                       compression_deg=(-90.0, -30.0), margin_deg=5.0, expansion_deg=30.0,
+                       compression_deg=(-90.0, -30.0), margin_deg=5.0, expansion_deg=None,
                        iterations=4, misfire_threshold=0.1) -> RassweilerWhitrow:
     """Mass fraction burned by Rassweiler-Withrow with Shayler's iterated polytropic indices.
 
@@ -184,8 +219,10 @@ def rassweiler_whitrow(pressure_pa, volume_m3, crank_angle_deg, *, region_deg=(-
     - `crank_angle_deg`: [n], degrees after firing TDC, increasing (any step).
     - `region_deg`: the closed part analysed (clipped to the data), IVC..EVO or inside it.
     - `compression_deg`: the first compression window for n_c; it then ends `margin_deg` before
-      the start of combustion. The expansion window (`expansion_deg` long) starts `margin_deg`
-      after the end of combustion.
+      the start of combustion. The expansion window starts `margin_deg` after the end of
+      combustion and runs `expansion_deg` (None: to the end of the region). Both windows follow
+      SOC/EOC extrapolated from the 10 and 90 % crossings, and the MFB is normalised by the mean
+      cumulative rise over them (not by single samples), which keeps noise out of MFB50.
     - `misfire_threshold`: a cycle whose combustion rise is below this fraction of max(p V)
       is flagged `misfire` and gets NaN angles.
 
@@ -212,7 +249,8 @@ def rassweiler_whitrow(pressure_pa, volume_m3, crank_angle_deg, *, region_deg=(-
                          "compression, the combustion and part of the expansion (>= 60 deg)")
     compression = (max(float(compression_deg[0]), region[0]), float(compression_deg[1]))
     compression = check_window(t, compression, "compression_deg", min_samples=4)
-    return _rw(p, v, t, region, compression, float(margin_deg), float(expansion_deg),
+    return _rw(p, v, t, region, compression, float(margin_deg),
+               360.0 if expansion_deg is None else float(expansion_deg),
                int(iterations), float(misfire_threshold), span=static_span(t, region))
 
 

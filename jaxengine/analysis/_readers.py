@@ -102,6 +102,9 @@ def to_cycle_axis(angle_deg, pressure, tdc_at_deg=0.0):
     theta = np.asarray(angle_deg, np.float64) - tdc_at_deg
     span = theta[-1] - theta[0]
     step = np.median(np.diff(theta)) if theta.size > 1 else 0.0
+    if abs(span - 720.0) < 0.5 * abs(step):  # 0..720 inclusive: the last sample repeats the first
+        theta, pressure = theta[:-1], pressure[..., :-1]
+        span = theta[-1] - theta[0]
     full = span + step >= 720.0 - 1e-6 * 720
     if full:
         if span + step > 720.0 + 0.5 * abs(step):

@@ -176,7 +176,10 @@ def tdc_estimate(pressure_pa, volume_m3, crank_angle_deg, *, window_deg=None, se
         motored = rw.misfire
         lo = jnp.full(batch, -100.0, p.dtype)
         lo = jnp.maximum(lo, t[0] + 4 * (t[1] - t[0]))
-        hi_fired = jnp.nan_to_num(rw.soc_deg, nan=-10.0) - 5.0
+        # SOC extrapolated from the steep 10/90 % crossings (MFB10 - 0.5 x the 10-90 duration,
+        # a Wiebe law's start within a degree or two), then 5 deg of margin
+        soc = rw.mfb10_deg - 0.5 * (rw.mfb90_deg - rw.mfb10_deg)
+        hi_fired = jnp.minimum(jnp.nan_to_num(soc, nan=-10.0), rw.soc_deg) - 5.0
         hi = jnp.where(motored, 90.0, hi_fired).astype(p.dtype)
         hi = jnp.minimum(hi, t[-1] - 4 * (t[1] - t[0]))
         if is_concrete(hi) and bool(jnp.any(hi - lo < 30.0)):
@@ -209,7 +212,8 @@ def tdc_offset(pressure_pa, volume_m3, crank_angle_deg, *, window_deg=None, sear
     Thermodynamic, not the pressure peak: the loss angle is modelled by a Woschni-shaped wall heat
     loss fitted together with the offset (module docstring). Motored cycles use -90..90 deg;
     fired cycles the compression from -100 deg to 5 deg before the start of combustion found by
-    Rassweiler-Withrow. The grid must be uniform; `search_deg` bounds |delta|. Average over
+    Rassweiler-Withrow (extrapolated from its 10-90 % burn). The grid must be uniform;
+    `search_deg` bounds |delta|. Average over
     cycles (the offset is a property of the encoder set-up).
 
     !!! example
