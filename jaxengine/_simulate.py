@@ -370,6 +370,9 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, solver, static: _S
     x_warm = (keys_warm, jnp.zeros((static.warmup_cycles,), bool), warm_dyno,
               stack_override(wiebe_override, static.warmup_cycles, -static.warmup_cycles),
               None if misfire_pattern is None else jnp.ones((static.warmup_cycles, n_cyl)))
+    # Reverse mode keeps one cycle's states at a time: each cycle is recomputed on the way
+    # back (jax.checkpoint), so memory grows with the cycle count, not the step count.
+    cycle = jax.checkpoint(cycle)
     carry, _ = jax.lax.scan(lambda c, x: (cycle(c, x)[0], None), carry, x_warm)
     pattern_rec = None
     if misfire_pattern is not None:

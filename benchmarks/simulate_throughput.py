@@ -1,0 +1,200 @@
+"""Batch-simulator throughput, its baselines and the reverse-mode gradient cost.
+
+Four-cylinder (dmb-i4) cycles per second for batches of 1,000 and 10,000 recorded cycles, float32
+and float64, at 600, 2000 and 6000 rpm, compile time apart; warm-up cycles are simulated too but
+not counted. Baselines in the same run: scipy's solve_ivp on the project's own right-hand side,
+one cycle at a time, and the fixed-step integrator looped over operating points in Python
+without vmap (both timed on a subsample and extrapolated). Gradient: reverse mode of the summed
+IMEP of a 100-cycle batch w.r.t. spec parameters, as a ratio to the forward pass, with XLA's
+temp-buffer size. Writes benchmarks/results/simulate_throughput.json.
+
+Run: python benchmarks/simulate_throughput.py [--quick]
+"""
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+HERE = Path(__file__).resolve().parent
+
+
+def _child(dtype: str, quick: bool) -> dict:
+    import jax
+
+    if dtype == "float64":
+        jax.config.update("jax_enable_x64", True)
+    import diffrax
+    import equinox as eqx
+    import jax.numpy as jnp
+    import numpy as np
+
+    import jaxengine as je
+
+    spec = je.presets.get("dmb-i4")
+    out = {"dtype": dtype, "jax": jax.__version__, "diffrax": diffrax.__version__,
+           "device": str(jax.devices()[0]), "runs": []}
+    steps = {600.0: 0.25, 2000.0: 0.5, 6000.0: 0.5}  # the steps the convergence test needs
+    n_cycles = 10
+    warmup = 3
+    sizes = (1000,) if quick else (1000, 10000)
+    for rpm, step in steps.items():
+        for total in sizes:
+            n_ops = total // n_cycles
+            ops = je.OperatingPoint(speed_rpm=jnp.full((n_ops,), rpm),
+                                    intake_pressure_bar=jnp.linspace(0.4, 1.0, n_ops),
+                                    spark_advance_deg=jnp.linspace(15.0, 35.0, n_ops))
+            keys = jax.random.split(jax.random.key(0), n_ops)
+
+            @jax.jit
+            def run(ops, keys):
+                res = jax.vmap(lambda o, k: je.simulate(
+                    spec, o, n_cycles=n_cycles, key=k, step_deg=step,
+                    warmup_cycles=warmup))(ops, keys)
+                return res.pressure, res.omega, res.result
+
+            # batches larger than 1,000 cycles run in chunks of 1,000 (memory), as a user would
+            chunk = min(n_ops, 100)
+            t0 = time.perf_counter()
+            jax.block_until_ready(run(ops[:chunk] if False else jax.tree_util.tree_map(
+                lambda x: x[:chunk], ops), keys[:chunk]))
+            compile_s = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            codes = []
+            for i in range(0, n_ops, chunk):
+                sub = jax.tree_util.tree_map(lambda x: x[i:i + chunk], ops)
+                p, w, code = run(sub, keys[i:i + chunk])
+                codes.append(np.asarray(code))
+            jax.block_until_ready(p)
+            run_s = time.perf_counter() - t0
+            entry = {"speed_rpm": rpm, "step_deg": step, "cycles": total,
+                     "compile_plus_first_chunk_s": compile_s, "run_s": run_s,
+                     "cycles_per_s": total / run_s,
+                     "simulated_cycles_per_s": n_ops * (n_cycles + warmup + 1) / run_s,
+                     "failed_ops": int(np.sum(np.concatenate(codes) != 0))}
+            print(json.dumps(entry), flush=True)
+            out["runs"].append(entry)
+
+    # --- baselines at 2000 rpm ------------------------------------------------------------
+    from scipy.integrate import solve_ivp
+
+    from jaxengine import _dynamics as dyn, _simulate as sim
+    from jaxengine._combustion import nominal_wiebe
+
+    op = je.OperatingPoint(speed_rpm=2000.0, intake_pressure_bar=0.8, spark_advance_deg=25.0)
+    res = je.simulate(spec, op, n_cycles=1, key=jax.random.key(0))
+    cond = sim._conditions(spec, op)
+    w = sim._per_cylinder(nominal_wiebe(spec, op, res.residual_fraction[0], jnp.ones(4)), 4)
+    cyc = dyn.CycleInputs(w, w, jnp.full(4, 130.0), jnp.full(4, 130.0),
+                          jnp.full(4, 2.0), res.load_torque[0], spec.dynamometer.inertia)
+    y0 = sim._initial_state(spec, op, cond, dyn.angle_terms(spec, -360.0),
+                            sim._Static(1, 1, 0.5, 1.0, dyn.Flags(), False, False, False))
+    flat0, unravel = jax.flatten_util.ravel_pytree(y0)
+
+    @jax.jit
+    def rhs(phi, flat):
+        y = unravel(flat)
+        d = dyn.vector_field(spec, dyn.Flags(), cond, cyc, dyn.angle_terms(spec, phi / dyn.DEG), y)
+        return jax.flatten_util.ravel_pytree(d)[0]
+
+    rhs(jnp.asarray(-2 * np.pi), flat0)
+    t0 = time.perf_counter()
+    sol = solve_ivp(lambda t, y: np.asarray(rhs(jnp.asarray(t), jnp.asarray(y))),
+                    (-2 * np.pi, 2 * np.pi), np.asarray(flat0), method="RK45", rtol=1e-6,
+                    atol=1e-9)
+    scipy_s = time.perf_counter() - t0
+    out["scipy_solve_ivp"] = {"method": "RK45", "rtol": 1e-6, "seconds_per_cycle": scipy_s,
+                              "cycles_per_s": 1 / scipy_s, "rhs_evaluations": int(sol.nfev),
+                              "note": "one cycle timed, jit-compiled project RHS called per step"}
+    print("scipy", out["scipy_solve_ivp"], flush=True)
+
+    single = jax.jit(lambda o, k: je.simulate(spec, o, n_cycles=n_cycles, key=k,
+                                              warmup_cycles=warmup).pressure)
+    jax.block_until_ready(single(op, jax.random.key(0)))
+    n_loop = 5
+    t0 = time.perf_counter()
+    for i in range(n_loop):
+        jax.block_until_ready(single(eqx.tree_at(lambda o: o.intake_pressure_bar, op,
+                                                 jnp.asarray(0.5 + 0.1 * i)),
+                                     jax.random.key(i)))
+    loop_s = time.perf_counter() - t0
+    out["python_loop"] = {"ops": n_loop, "cycles_per_op": n_cycles,
+                          "cycles_per_s": n_loop * n_cycles / loop_s}
+    print("loop", out["python_loop"], flush=True)
+
+    # --- gradient cost: 10 ops x 10 cycles ------------------------------------------------
+    n_ops = 10
+    ops = je.OperatingPoint(speed_rpm=jnp.linspace(1500.0, 4000.0, n_ops),
+                            intake_pressure_bar=jnp.linspace(0.5, 1.0, n_ops))
+    keys = jax.random.split(jax.random.key(1), n_ops)
+
+    def loss(s):
+        res = jax.vmap(lambda o, k: je.simulate(s, o, n_cycles=10, key=k))(ops, keys)
+        return jnp.sum(res.imep_pa) / 1e5
+
+    fwd = jax.jit(loss)
+    grad = jax.jit(eqx.filter_grad(loss))
+    t0 = time.perf_counter()
+    jax.block_until_ready(fwd(spec))
+    jax.block_until_ready(jax.tree_util.tree_leaves(grad(spec)))
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    jax.block_until_ready(fwd(spec))
+    fwd_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    jax.block_until_ready(jax.tree_util.tree_leaves(grad(spec)))
+    grad_s = time.perf_counter() - t0
+    mem = {}
+    for name, fn in (("forward", fwd), ("gradient", grad)):
+        try:
+            ma = fn.lower(spec).compile().memory_analysis()
+            mem[name + "_temp_mb"] = ma.temp_size_in_bytes / 2**20
+        except Exception as err:  # memory analysis is backend-dependent
+            mem[name + "_temp_mb"] = f"unavailable: {err}"
+    out["gradient"] = {"cycles": 100, "forward_s": fwd_s, "gradient_s": grad_s,
+                       "ratio": grad_s / fwd_s, "compile_s": compile_s, **mem}
+    print("gradient", out["gradient"], flush=True)
+    return out
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true", help="1,000-cycle batches only")
+    parser.add_argument("--child", choices=["float32", "float64"])
+    args = parser.parse_args()
+    if args.child:
+        print("RESULT " + json.dumps(_child(args.child, args.quick)))
+        return
+    results = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count()}
+    for dtype in ("float32", "float64"):
+        cmd = [sys.executable, __file__, "--child", dtype] + (["--quick"] if args.quick else [])
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        sys.stdout.write(proc.stdout[-4000:])
+        if proc.returncode != 0:
+            sys.stdout.write(proc.stderr[-4000:])
+            raise SystemExit(proc.returncode)
+        line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")][-1]
+        results[dtype] = json.loads(line[len("RESULT "):])
+    f32 = results["float32"]
+    at2000 = [r for r in f32["runs"] if r["speed_rpm"] == 2000.0]
+    best = max(r["cycles_per_s"] for r in at2000)
+    results["summary"] = {
+        "float32_cycles_per_s_2000rpm": best,
+        "speedup_vs_scipy": best / f32["scipy_solve_ivp"]["cycles_per_s"],
+        "speedup_vs_python_loop": best / f32["python_loop"]["cycles_per_s"],
+        "gradient_ratio": f32["gradient"]["ratio"],
+        "targets": {"cycles_per_s_float32": 2000, "speedup_vs_scipy": 100,
+                    "gradient_ratio_max": 5},
+    }
+    print(json.dumps(results["summary"], indent=2))
+    (HERE / "results").mkdir(exist_ok=True)
+    (HERE / "results" / "simulate_throughput.json").write_text(json.dumps(results, indent=2))
+
+
+if __name__ == "__main__":
+    main()
