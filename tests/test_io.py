@@ -59,6 +59,9 @@ def test_round_trip(tmp_path, dataset, ext):
     assert type(back.result) is je.SimResult and type(back.result.wiebe) is je.Wiebe
     assert type(back.sensors["wheel"]) is je.sensors.ToothTimes
     assert back.sensors["wheel"].tooth_time.dtype == np.float64
+    # The spec travels as TOML and comes back as the same EngineSpec.
+    assert back.meta["spec_toml"] == je.spec_to_toml(dataset.spec)
+    assert je.spec_to_toml(back.spec) == je.spec_to_toml(dataset.spec)
 
 
 def test_draws_differ_between_points(run):
@@ -81,7 +84,7 @@ def test_hdf5_layout_names(tmp_path, dataset):
         assert f["wiebe/start_deg"].shape == (3, N_CYCLES, 1)
         assert f["tooth_time"].dtype == np.float64
         assert f["ops/speed_rpm"][:].tolist() == [1500.0, 3000.0, 4500.0]
-        assert "[geometry]" in f["spec"][()].decode() or f["spec"][()].decode() == ""
+        assert f["spec"][()].decode() == je.spec_to_toml(dataset.spec)
 
 
 def test_fields_subset_and_select(tmp_path, run):

@@ -132,7 +132,9 @@ def open_file(path: str, mode: str = "r") -> h5py.File:
     if not os.path.exists(path):
         raise DatasetError(f"{path}: no such file")
     try:
-        f = h5py.File(path, mode)
+        # Readers take no lock, so `jaxengine info` works on a file a run is still writing (its
+        # `done` flags say which operating points are whole).
+        f = h5py.File(path, mode, locking=False) if mode == "r" else h5py.File(path, mode)
     except OSError as e:
         text = str(e)
         # h5py says "Unable to synchronously open file (truncated file: eof = ...)": keep the cause.
