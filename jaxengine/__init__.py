@@ -2,7 +2,14 @@
 
 import importlib.metadata
 
-from . import analysis as analysis, kinematics as kinematics, presets as presets, sensors as sensors
+from . import (
+    analysis as analysis,
+    io as io,
+    kinematics as kinematics,
+    maps as maps,
+    presets as presets,
+    sensors as sensors,
+)
 from ._combustion import Wiebe as Wiebe
 from ._crank import modal_analysis as modal_analysis
 from ._operating_point import OperatingPoint as OperatingPoint

@@ -11,8 +11,15 @@ app = typer.Typer(
 
 
 def _register() -> None:
-    # Verbs are registered lazily so `jaxengine --help` stays fast and imports point one way.
-    pass
+    # Each verb lives beside the code it drives; estimators/ and fit/ are imported inside the
+    # verbs that need them, so imports keep pointing one way.
+    from ._cli_simulate import info, plot, simulate
+    from .analysis._cli import analyze
+
+    app.command("simulate")(simulate)
+    app.command("info")(info)
+    app.command("plot")(plot)
+    app.command("analyze")(analyze)
 
 
 _register()
