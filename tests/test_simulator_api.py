@@ -176,3 +176,20 @@ def test_kinematics_volume_and_lever_arm():
                                                   pin_offset=g.pin_offset)
     fd = np.gradient(np.asarray(x), np.deg2rad(0.1))
     np.testing.assert_allclose(np.asarray(dx)[5:-5], fd[5:-5], atol=1e-7)
+
+
+def test_misfire_pattern_and_spark_sweep():
+    spec = je.presets.get("dmb-i4")
+    op = je.OperatingPoint(speed_rpm=2000.0, intake_pressure_bar=0.7, spark_advance_deg=15.0)
+    pattern = jnp.ones((2, 4)).at[1, 2].set(0.0).at[0, 1].set(0.5)  # full and partial misfire
+    res = je.simulate(spec, op, n_cycles=2, key=KEY, step_deg=1.0, misfire=pattern)
+    assert bool(res.misfire[1, 2]) and bool(res.misfire[0, 1]) and not bool(res.misfire[0, 0])
+    assert np.isnan(float(res.mfb50_deg[1, 2]))  # no made-up label for a misfire
+    assert float(res.imep_pa[1, 2]) < 0.2 * float(res.imep_pa[1, 0])
+    assert float(np.max(res.mfb[0, 1])) == pytest.approx(0.5, abs=1e-6)
+    assert float(res.imep_pa[0, 1]) < float(res.imep_pa[0, 0])
+    # MFB50 moves with spark advance: 10 deg more advance, earlier by 5-12 deg
+    late = je.simulate(spec, eqx.tree_at(lambda o: o.spark_advance_deg, op, 25.0), n_cycles=2,
+                       key=KEY, step_deg=1.0)
+    shift = float(jnp.nanmean(res.mfb50_deg[:, 0]) - jnp.nanmean(late.mfb50_deg[:, 0]))
+    assert 5.0 < shift < 12.0, shift
