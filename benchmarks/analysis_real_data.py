@@ -101,6 +101,19 @@ def depcik():
                                       diagnose=False)
                 res["after_tdc_correction_nominal_cr"] = summary_of(rep3)
         out[name] = res
+    # What-if: the fired record corrected by the motored record's TDC offset and CR estimates
+    # (same engine and encoder set-up assumed; the motored file is from 2014).
+    mot = out["motored"]
+    delta, cr = mot["tdc_offset_deg_with_cr_fit"], mot["cr_estimate"]
+    if delta is not None:
+        th, p, v, full, tr = trace(d / "18.0NM_DME_ULSD_18ESRRaw.txt", 1e5, geo)
+        pc = np.stack([np.interp(th, th + delta, c) for c in p])
+        for label, crx in (("fired_corrected_by_motored_tdc_and_cr", cr),
+                           ("fired_corrected_by_motored_tdc_nominal_cr", 21.2)):
+            vc = np.asarray(kinematics.volume(th, **{**geo, "compression_ratio": crx}))
+            rep = analyze_record(pc[None, :, None], vc[None, None], th, smooth_deg=1.0,
+                                 diagnose=False)
+            out[label] = dict(delta_deg=delta, compression_ratio=crx, summary=summary_of(rep))
     return out
 
 
@@ -116,6 +129,8 @@ def ramognino():
         est = je.analysis.tdc_estimate(p[0], v, th, compression_ratio=True)
         est0 = je.analysis.tdc_estimate(p[0], v, th)
         off, n = je.analysis.pegging_offset(p[0], v, th, window_deg=(-140.0, -100.0))
+        off132, _ = je.analysis.pegging_offset(p[0], v, th, window_deg=(-140.0, -100.0),
+                                               polytropic_index=1.32)
         hr = je.analysis.heat_release(p[0], v, th, bore_m=0.128, stroke_m=0.144, speed_rpm=1200.0,
                                       trapped_mass_kg=m, region_deg=(-143.0, 123.0),
                                       compression_deg=(-140.0, -40.0))
@@ -126,6 +141,7 @@ def ramognino():
             p_ivc_bar=float(p[0, 0]) / 1e5, trapped_mass_kg=m,
             t_ivc_k_from_pV_mRT=float(p[0, 0] * v[0] / (m * R_AIR)),
             polytropic_offset_bar=float(off) / 1e5, polytropic_index=float(n),
+            polytropic_offset_bar_n132=float(off132) / 1e5,
             tdc_offset_deg_with_cr_fit=f(float(est.offset_deg)),
             cr_estimate=f(float(est.compression_ratio)),
             tdc_offset_deg_nominal_cr=f(float(est0.offset_deg)),

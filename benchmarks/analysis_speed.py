@@ -78,8 +78,9 @@ def main():
                python=platform.python_version(), compile_s_small_batch=t_compile_small,
                first_call_s=t_first, run_s=t_run, runs_s=runs,
                cycles_per_s=N_CYCLES / t_run, numpy_loop_baseline_s_extrapolated=t_np,
-               target_s=5.0, mfb50_nan=int(np.isnan(np.asarray(f.mfb50_deg)).sum()))
-    print(f"device {jax.devices()[0]} ({os.cpu_count()} cores), jax {jax.__version__}, float32")
+               load_average_1_5_15=os.getloadavg(), target_s=5.0, mfb50_nan=int(np.isnan(np.asarray(f.mfb50_deg)).sum()))
+    print(f"device {jax.devices()[0]} ({os.cpu_count()} cores), jax {jax.__version__}, float32, "
+          f"load average {os.getloadavg()}")
     print(f"compile (64 cycles): {t_compile_small:.2f} s; first call 100k: {t_first:.2f} s")
     print(f"run: {t_run:.2f} s for {N_CYCLES} cycles x {th.size} samples "
           f"({N_CYCLES / t_run:,.0f} cycles/s; target < 5 s)")

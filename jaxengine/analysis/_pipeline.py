@@ -50,7 +50,7 @@ def _one(p, v, theta, p_int, *, peg, peg_window, n_peg, region, compression, spa
     sp, sr = spans
     if peg == "polytropic":
         off, _ = _pegging_offset(p[sp[0]:sp[1]], v[sp[0]:sp[1]], theta[sp[0]:sp[1]], n_peg,
-                                 peg_window, 41)
+                                 peg_window, 17)
     elif peg == "intake":
         mask = (theta >= peg_window[0]) & (theta <= peg_window[1])
         off = p_int - jnp.sum(jnp.where(mask, p, 0.0)) / jnp.sum(mask)
@@ -75,7 +75,7 @@ def _one(p, v, theta, p_int, *, peg, peg_window, n_peg, region, compression, spa
         n_expansion=rw.n_expansion, pegging_offset_pa=off, misfire=rw.misfire)
 
 
-ITERATIONS = 3
+ITERATIONS = 2
 
 
 @functools.partial(jax.jit, static_argnames=("peg", "peg_window", "region", "compression",
@@ -84,13 +84,19 @@ def _features(p, v, theta, p_int, n_peg, *, peg, peg_window, region, compression
               spans, smooth):
     batch = p.shape[:-1]
     n = p.shape[-1]
-    vb = jnp.broadcast_to(v, p.shape).reshape(-1, n)
     pf = p.reshape(-1, n)
     pi = jnp.broadcast_to(p_int, batch).reshape(-1)
     f = functools.partial(_one, theta=theta, peg=peg, peg_window=peg_window, n_peg=n_peg,
                           region=region, compression=compression, spans=spans, smooth=smooth)
-    out = jax.lax.map(lambda a: f(a[0], a[1], p_int=a[2]), (pf, vb, pi),
-                      batch_size=min(batch_size, pf.shape[0]))
+    bs = min(batch_size, pf.shape[0])
+    if v.size == n:
+        # One volume trace for every cycle: keep it unbatched so everything that depends on the
+        # volume alone (logs, ratios) is computed once, not once per cycle.
+        v1 = v.reshape(n)
+        out = jax.lax.map(lambda a: f(a[0], v1, p_int=a[1]), (pf, pi), batch_size=bs)
+    else:
+        vb = jnp.broadcast_to(v, p.shape).reshape(-1, n)
+        out = jax.lax.map(lambda a: f(a[0], a[1], p_int=a[2]), (pf, vb, pi), batch_size=bs)
     return jax.tree.map(lambda x: x.reshape(batch), out)
 
 

@@ -56,6 +56,13 @@ class RassweilerWhitrow(eqx.Module):
         return self.mfb90_deg - self.soc_deg
 
 
+def _exp_small(x):
+    """exp(x) for the small per-step log-volume ratios of R&W (|x| = n |ln(V_i / V_mid)|, below
+    0.25 for steps up to ~5 deg): degree-6 Taylor, relative error < x^7/5040 (< 1.3e-8), and
+    fused multiply-adds instead of a transcendental (the pipeline is bound by them)."""
+    return 1 + x * (1 + x * (0.5 + x * (1 / 6 + x * (1 / 24 + x * (1 / 120 + x / 720)))))
+
+
 def _slope_fit(lnp, lnv, mask):
     """Polytropic index n = -d ln p / d ln V by least squares on mask (per cycle)."""
     w = mask.astype(lnp.dtype)
@@ -106,7 +113,7 @@ def _rw(p, v, theta, region, compression, margin, expansion_len, iterations, mis
 
     def combustion_steps(n_c, n_e):
         n = jnp.where(tm < 0, n_c[..., None], n_e[..., None])
-        dq = vm * (p[..., 1:] * jnp.exp(n * a1) - p[..., :-1] * jnp.exp(n * a0))
+        dq = vm * (p[..., 1:] * _exp_small(n * a1) - p[..., :-1] * _exp_small(n * a0))
         dq = jnp.where(step_in, dq, 0.0)
         cum = jnp.concatenate([jnp.zeros_like(dq[..., :1]), jnp.cumsum(dq, axis=-1)], axis=-1)
         return dq, cum
