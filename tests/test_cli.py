@@ -10,31 +10,23 @@ import time
 import h5py
 import numpy as np
 import pytest
-import typer
 from typer.testing import CliRunner
 
 import jaxengine.io as jio
-from jaxengine._cli_simulate import flag_name, info, plot, simulate
+from jaxengine._cli_simulate import flag_name, simulate
 from jaxengine._operating_point import OPERATING_POINT_FIELDS
 
 
-# The verbs on an app of their own, so the tests do not depend on how cli.py registers them.
-APP = "import typer; from jaxengine._cli_simulate import simulate, info, plot; " \
-      "app = typer.Typer(); app.command()(simulate); app.command()(info); app.command()(plot); app()"
+# The `jaxengine` console script's own app, as users and external checks call it.
+APP = "from jaxengine.cli import app; app()"
 SMALL = ["simulate", "--engine", "si-1cyl", "--speed", "1500,2500", "--intake-pressure", "0.6,0.9", "--cycles", "2",
          "--step", "1", "--output-step", "2", "--warmup-cycles", "1", "--batch-size", "1", "--seed", "7"]
 
 
-def _app():
-    app = typer.Typer()
-    app.command()(simulate)
-    app.command()(info)
-    app.command()(plot)
-    return app
-
-
 def _cli(*args):
-    return CliRunner().invoke(_app(), [str(a) for a in args])
+    from jaxengine.cli import app
+
+    return CliRunner().invoke(app, [str(a) for a in args])
 
 
 @pytest.fixture(scope="module")
