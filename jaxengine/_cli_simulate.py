@@ -165,6 +165,13 @@ def _simulate(*, out, engine, flags, cycles, seed, batch_size, map_file, format,
     if engine not in je.presets.names():
         raise CliError(f"--engine {engine!r} is not a preset; choose one of {', '.join(je.presets.names())}")
     spec = je.presets.get(engine)
+    if store_fields is not None:
+        import dataclasses
+
+        known = [f.name for f in dataclasses.fields(je.SimResult)]
+        bad = [f for f in store_fields if f not in known]
+        if bad:  # before any simulating: a typo must not cost a batch
+            raise CliError(f"--fields: '{bad[0]}' is not a result field; choose from {', '.join(known)}")
     target = mapped.target if mapped else None
     if target:
         ops = _solve_targets(spec, ops, target, seed, n_cycles, options)

@@ -153,6 +153,8 @@ def test_bad_flags(tmp_path):
     assert r.exit_code == 1 and "--speed: '15oo' is not a number" in r.output
     r = _cli("simulate", "--out", tmp_path / "y.h5", "--misfire-rate", "2")
     assert r.exit_code == 1 and "--misfire-rate: misfire_rate = 2 is outside" in r.output
+    r = _cli("simulate", "--out", tmp_path / "y.h5", "--fields", "pressure,presure")
+    assert r.exit_code == 1 and "--fields: 'presure' is not a result field" in r.output
     r = _cli("simulate", "--out", tmp_path / "y.xyz")
     assert r.exit_code == 1 and "unknown extension" in r.output
 
