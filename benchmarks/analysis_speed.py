@@ -65,11 +65,17 @@ def main():
     f = jax.block_until_ready(je.analysis.cycle_features(p, v, th32, peg="polytropic"))
     t_first = time.perf_counter() - t0  # includes the compile for this shape
     runs = []
-    for _ in range(3):
+    for _ in range(3):  # numpy input: includes the copy to the device and the NaN check
         t0 = time.perf_counter()
         jax.block_until_ready(je.analysis.cycle_features(p, v, th32, peg="polytropic"))
         runs.append(time.perf_counter() - t0)
     t_run = min(runs)
+    pj = jax.device_put(p)
+    runs_dev = []
+    for _ in range(3):  # input already a jax array
+        t0 = time.perf_counter()
+        jax.block_until_ready(je.analysis.cycle_features(pj, v, th32, peg="polytropic"))
+        runs_dev.append(time.perf_counter() - t0)
     t0 = time.perf_counter()
     numpy_rw(p[:500].astype(np.float64), v.astype(np.float64), th)
     t_np = (time.perf_counter() - t0) * N_CYCLES / 500
@@ -77,6 +83,7 @@ def main():
                device=str(jax.devices()[0]), cpu_count=os.cpu_count(), jax=jax.__version__,
                python=platform.python_version(), compile_s_small_batch=t_compile_small,
                first_call_s=t_first, run_s=t_run, runs_s=runs,
+               run_s_jax_input=min(runs_dev), runs_s_jax_input=runs_dev,
                cycles_per_s=N_CYCLES / t_run, numpy_loop_baseline_s_extrapolated=t_np,
                load_average_1_5_15=os.getloadavg(), target_s=5.0, mfb50_nan=int(np.isnan(np.asarray(f.mfb50_deg)).sum()))
     print(f"device {jax.devices()[0]} ({os.cpu_count()} cores), jax {jax.__version__}, float32, "
@@ -84,6 +91,7 @@ def main():
     print(f"compile (64 cycles): {t_compile_small:.2f} s; first call 100k: {t_first:.2f} s")
     print(f"run: {t_run:.2f} s for {N_CYCLES} cycles x {th.size} samples "
           f"({N_CYCLES / t_run:,.0f} cycles/s; target < 5 s)")
+    print(f"run with the input already a jax array: {min(runs_dev):.2f} s")
     print(f"numpy per-cycle loop baseline (R&W only, 500 cycles extrapolated): {t_np:.1f} s")
     OUT.parent.mkdir(exist_ok=True)
     OUT.write_text(json.dumps(res, indent=2))

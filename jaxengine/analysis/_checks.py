@@ -24,7 +24,11 @@ def float_array(x, name):
 
 
 def check_finite(x, name):
-    if is_concrete(x) and not bool(np.all(np.isfinite(np.asarray(x)))):
+    if not is_concrete(x):
+        return
+    # on a jax array the check runs in XLA (threaded, no copy back to numpy)
+    ok = np.all(np.isfinite(x)) if isinstance(x, np.ndarray) else jnp.all(jnp.isfinite(x))
+    if not bool(ok):
         n_bad = int(np.sum(~np.isfinite(np.asarray(x))))
         raise ValueError(f"{name} contains {n_bad} NaN or infinite values; drop or repair those "
                          "samples before the analysis")
