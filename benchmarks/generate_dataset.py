@@ -35,8 +35,22 @@ import jaxengine.io as jio
 import jaxengine.maps as maps
 
 
-FIELDS = ["pressure", "mfb50_deg", "imep_pa", "pmax_pa", "pmax_deg", "misfire", "bmep_pa", "trapped_mass",
-          "wiebe", "crank_angle_deg", "cycle_start_s", "cycle_duration_s", "cylinder_phase_deg", "result"]
+FIELDS = [
+    "pressure",
+    "mfb50_deg",
+    "imep_pa",
+    "pmax_pa",
+    "pmax_deg",
+    "misfire",
+    "bmep_pa",
+    "trapped_mass",
+    "wiebe",
+    "crank_angle_deg",
+    "cycle_start_s",
+    "cycle_duration_s",
+    "cylinder_phase_deg",
+    "result",
+]
 
 
 def main():
@@ -44,27 +58,49 @@ def main():
     ap.add_argument("--ops", type=int, default=1024)
     ap.add_argument("--cycles", type=int, default=98)  # 1024 x 98 = 100,352 recorded cycles
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "generate_dataset.json"))
+    ap.add_argument(
+        "--out", default=os.path.join(os.path.dirname(__file__), "results", "generate_dataset.json")
+    )
     args = ap.parse_args()
     n_ops = 2 * maps.LANES if args.quick else args.ops
     n_cycles = 5 if args.quick else args.cycles
     spec = je.presets.get("dmb-i4")
-    ops = maps.latin_hypercube(n_ops, key=jax.random.key(0), speed_rpm=(1000.0, 5000.0),
-                               intake_pressure_bar=(0.3, 1.0), spark_advance_deg=(10.0, 40.0))
+    ops = maps.latin_hypercube(
+        n_ops,
+        key=jax.random.key(0),
+        speed_rpm=(1000.0, 5000.0),
+        intake_pressure_bar=(0.3, 1.0),
+        spark_advance_deg=(10.0, 40.0),
+    )
     options = {"step_deg": 0.5, "output_step_deg": 1.0, "warmup_cycles": 3}
     tmp = tempfile.mkdtemp(prefix="jaxengine-bench-")
     path = os.path.join(tmp, "bench.h5")
-    print(f"jax {jax.__version__}, diffrax {diffrax.__version__}, device {jax.devices()[0].device_kind}, "
-          f"{os.cpu_count()} CPUs; {n_ops} ops x {n_cycles} cycles = {n_ops * n_cycles:,} cycles", flush=True)
+    print(
+        f"jax {jax.__version__}, diffrax {diffrax.__version__}, device {jax.devices()[0].device_kind}, "
+        f"{os.cpu_count()} CPUs; {n_ops} ops x {n_cycles} cycles = {n_ops * n_cycles:,} cycles",
+        flush=True,
+    )
 
     # --- the pipeline ---------------------------------------------------------------------------
     load_start = os.getloadavg()[0]
     t0 = time.perf_counter()
-    writer = jio.DatasetWriter(path, spec=spec, ops=ops, header={"seed": 0, "n_cycles": n_cycles,
-                               "engine": "dmb-i4", "options": options}, fields=FIELDS)
+    writer = jio.DatasetWriter(
+        path,
+        spec=spec,
+        ops=ops,
+        header={"seed": 0, "n_cycles": n_cycles, "engine": "dmb-i4", "options": options},
+        fields=FIELDS,
+    )
     sim_s, write_s, batch_s = 0.0, 0.0, []
-    gen = maps.iterate_batches(spec, ops, n_cycles=n_cycles, seed=0, batch_size=maps.LANES,
-                               sensors=maps.DatasetSensors(), **options)
+    gen = maps.iterate_batches(
+        spec,
+        ops,
+        n_cycles=n_cycles,
+        seed=0,
+        batch_size=maps.LANES,
+        sensors=maps.DatasetSensors(),
+        **options,
+    )
     keep = []
     while True:
         t = time.perf_counter()
@@ -82,7 +118,10 @@ def main():
         batch_s.append(t_sim)
         if len(keep) < 2:
             keep.append(np.asarray(res.pressure))
-        print(f"  batch {len(batch_s):3d}: simulate+sensors {t_sim:6.2f} s, write {t_write:5.2f} s", flush=True)
+        print(
+            f"  batch {len(batch_s):3d}: simulate+sensors {t_sim:6.2f} s, write {t_write:5.2f} s",
+            flush=True,
+        )
     total_s = time.perf_counter() - t0
     size = os.path.getsize(path)
     steady = float(np.median(batch_s[1:])) if len(batch_s) > 1 else batch_s[0]
@@ -94,10 +133,17 @@ def main():
     # --- baseline: writing with gzip+shuffle chunks ------------------------------------------------
     t = time.perf_counter()
     with h5py.File(os.path.join(tmp, "gzip.h5"), "w") as f:
-        d = f.create_dataset("pressure", shape=(len(keep) * maps.LANES, *keep[0].shape[1:]), dtype=np.float32,
-                             chunks=(1, *keep[0].shape[1:]), compression="gzip", compression_opts=4, shuffle=True)
+        d = f.create_dataset(
+            "pressure",
+            shape=(len(keep) * maps.LANES, *keep[0].shape[1:]),
+            dtype=np.float32,
+            chunks=(1, *keep[0].shape[1:]),
+            compression="gzip",
+            compression_opts=4,
+            shuffle=True,
+        )
         for j, p in enumerate(keep):
-            d[j * maps.LANES:(j + 1) * maps.LANES] = p
+            d[j * maps.LANES : (j + 1) * maps.LANES] = p
     gzip_s = time.perf_counter() - t
     gzip_ratio = sum(p.nbytes for p in keep) / os.path.getsize(os.path.join(tmp, "gzip.h5"))
     os.remove(os.path.join(tmp, "gzip.h5"))
@@ -118,17 +164,36 @@ def main():
     cycles = n_ops * n_cycles
     result = {
         "question": "wall time to generate 100,000 dmb-i4 cycles into HDF5, and the share spent writing",
-        "jax": jax.__version__, "diffrax": diffrax.__version__, "jaxengine": je.__version__,
-        "device": jax.devices()[0].device_kind, "cpus": os.cpu_count(), "platform": platform.platform(),
-        "dtype": str(np.asarray(ds.result.pressure).dtype), "n_ops": n_ops, "n_cycles": n_cycles,
-        "recorded_cycles": cycles, "warmup_cycles_per_op": options["warmup_cycles"],
-        "step_deg": options["step_deg"], "output_step_deg": options["output_step_deg"],
-        "lanes": maps.LANES, "batches": len(batch_s), "stored_result_fields": FIELDS,
-        "stored_sensor_fields": ["tooth_time (float64)", "tooth_index", "tooth_angle_deg", "tooth_cycle"],
+        "jax": jax.__version__,
+        "diffrax": diffrax.__version__,
+        "jaxengine": je.__version__,
+        "device": jax.devices()[0].device_kind,
+        "cpus": os.cpu_count(),
+        "platform": platform.platform(),
+        "dtype": str(np.asarray(ds.result.pressure).dtype),
+        "n_ops": n_ops,
+        "n_cycles": n_cycles,
+        "recorded_cycles": cycles,
+        "warmup_cycles_per_op": options["warmup_cycles"],
+        "step_deg": options["step_deg"],
+        "output_step_deg": options["output_step_deg"],
+        "lanes": maps.LANES,
+        "batches": len(batch_s),
+        "stored_result_fields": FIELDS,
+        "stored_sensor_fields": [
+            "tooth_time (float64)",
+            "tooth_index",
+            "tooth_angle_deg",
+            "tooth_cycle",
+        ],
         "layout": "contiguous, allocated at creation, uncompressed (batch writes touch no metadata)",
-        "total_s": round(total_s, 2), "simulate_and_sensors_s": round(sim_s, 2), "write_s": round(write_s, 2),
-        "write_fraction": round(write_s / total_s, 4), "compile_s_estimate": round(compile_s, 2),
-        "steady_batch_s": round(steady, 3), "recorded_cycles_per_s_total": round(cycles / total_s, 1),
+        "total_s": round(total_s, 2),
+        "simulate_and_sensors_s": round(sim_s, 2),
+        "write_s": round(write_s, 2),
+        "write_fraction": round(write_s / total_s, 4),
+        "compile_s_estimate": round(compile_s, 2),
+        "steady_batch_s": round(steady, 3),
+        "recorded_cycles_per_s_total": round(cycles / total_s, 1),
         "recorded_cycles_per_s_steady": round(maps.LANES * n_cycles / steady, 1),
         "file_bytes": size,
         "baseline_gzip4_shuffle_write_s_extrapolated": round(gzip_total_s, 2),

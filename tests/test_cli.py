@@ -19,8 +19,27 @@ from jaxengine._operating_point import OPERATING_POINT_FIELDS
 
 # The `jaxengine` console script's own app, as users and external checks call it.
 APP = "from jaxengine.cli import app; app()"
-SMALL = ["simulate", "--engine", "si-1cyl", "--speed", "1500,2500", "--intake-pressure", "0.6,0.9", "--cycles", "2",
-         "--step", "1", "--output-step", "2", "--warmup-cycles", "1", "--batch-size", "1", "--seed", "7"]
+SMALL = [
+    "simulate",
+    "--engine",
+    "si-1cyl",
+    "--speed",
+    "1500,2500",
+    "--intake-pressure",
+    "0.6,0.9",
+    "--cycles",
+    "2",
+    "--step",
+    "1",
+    "--output-step",
+    "2",
+    "--warmup-cycles",
+    "1",
+    "--batch-size",
+    "1",
+    "--seed",
+    "7",
+]
 
 
 def _cli(*args):
@@ -39,8 +58,14 @@ def env(tmp_path_factory):
 
 
 def _popen(args, env, **kw):
-    return subprocess.Popen([sys.executable, "-c", APP, *map(str, args)], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, **kw)
+    return subprocess.Popen(
+        [sys.executable, "-c", APP, *map(str, args)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **kw,
+    )
 
 
 def _run(args, env, timeout=600):
@@ -76,7 +101,12 @@ def test_every_operating_point_field_has_its_flag():
 def test_reference_run(reference):
     path, out, err = reference
     ds = jio.load(path)
-    assert ds.n_ops == 4 and ds.meta["complete"] and ds.meta["seed"] == 7 and ds.meta["engine"] == "si-1cyl"
+    assert (
+        ds.n_ops == 4
+        and ds.meta["complete"]
+        and ds.meta["seed"] == 7
+        and ds.meta["engine"] == "si-1cyl"
+    )
     np.testing.assert_array_equal(ds.ops.speed_rpm, [1500, 1500, 2500, 2500])
     np.testing.assert_allclose(ds.ops.intake_pressure_bar, [0.6, 0.9, 0.6, 0.9], rtol=1e-6)
     assert ds.result.pressure.dtype == np.float32 and ds.result.pressure.shape == (4, 2, 1, 360)
@@ -137,8 +167,16 @@ def test_existing_out_is_never_overwritten(tmp_path):
 
 @pytest.mark.parametrize(
     "text, match",
-    [("[grid]\nspeed = [1000, 2000]\n", "[grid] unknown field 'speed' (did you mean 'speed_rpm'"),
-     ("[grid]\nintake_pressure_bar = [0.5, 12.0]\n", "[grid] intake_pressure_bar = 12 is outside")],
+    [
+        (
+            "[grid]\nspeed = [1000, 2000]\n",
+            "[grid] unknown field 'speed' (did you mean 'speed_rpm'",
+        ),
+        (
+            "[grid]\nintake_pressure_bar = [0.5, 12.0]\n",
+            "[grid] intake_pressure_bar = 12 is outside",
+        ),
+    ],
 )
 def test_bad_map_file_names_the_field(tmp_path, text, match):
     m = tmp_path / "design.toml"
@@ -169,8 +207,12 @@ def test_bad_files_give_one_line(tmp_path, reference, verb):
     text.write_text("not a dataset\n")
     with h5py.File(tmp_path / "foreign.h5", "w") as f:
         f["x"] = 1.0
-    for path, match in ((cut, "truncated"), (text, "not a jaxengine dataset"),
-                        (tmp_path / "foreign.h5", "not a jaxengine dataset"), (tmp_path / "none.h5", "no such file")):
+    for path, match in (
+        (cut, "truncated"),
+        (text, "not a jaxengine dataset"),
+        (tmp_path / "foreign.h5", "not a jaxengine dataset"),
+        (tmp_path / "none.h5", "no such file"),
+    ):
         r = _cli(verb, path)
         assert r.exit_code == 1, (verb, path, r.output)
         lines = r.output.strip().splitlines()
@@ -183,7 +225,13 @@ def test_info_and_plot(tmp_path, reference):
     ref_path, _, _ = reference
     r = _cli("info", ref_path)
     assert r.exit_code == 0, r.output
-    for s in ("4 of 4 written", "engine si-1cyl", "result/pressure", "sensors/wheel/tooth_time", "speed_rpm"):
+    for s in (
+        "4 of 4 written",
+        "engine si-1cyl",
+        "result/pressure",
+        "sensors/wheel/tooth_time",
+        "speed_rpm",
+    ):
         assert s in r.output, s
     fig = tmp_path / "fig.png"
     r = _cli("plot", ref_path, "--op", 3, "--out", fig)

@@ -19,17 +19,33 @@ N_CYCLES = 2
 def run():
     """A real 3-point batch of si-1cyl with the dataset sensors (2 cycles, coarse steps)."""
     spec = je.presets.get("si-1cyl")
-    ops = maps.grid(speed_rpm=[1500.0, 3000.0, 4500.0], intake_pressure_bar=[0.7], misfire_rate=[0.2])
-    res, sens = maps.simulate_batch(spec, ops, n_cycles=N_CYCLES, seed=3, sensors=maps.DatasetSensors(),
-                                    lanes=4, step_deg=1.0, output_step_deg=2.0, warmup_cycles=1)
+    ops = maps.grid(
+        speed_rpm=[1500.0, 3000.0, 4500.0], intake_pressure_bar=[0.7], misfire_rate=[0.2]
+    )
+    res, sens = maps.simulate_batch(
+        spec,
+        ops,
+        n_cycles=N_CYCLES,
+        seed=3,
+        sensors=maps.DatasetSensors(),
+        lanes=4,
+        step_deg=1.0,
+        output_step_deg=2.0,
+        warmup_cycles=1,
+    )
     return spec, ops, res, sens
 
 
 @pytest.fixture(scope="session")
 def dataset(run):
     spec, ops, res, sens = run
-    return jio.Dataset(ops=ops, result=res, sensors=sens, spec=spec,
-                       meta={"seed": 3, "n_cycles": N_CYCLES, "engine": "si-1cyl", "note": "test"})
+    return jio.Dataset(
+        ops=ops,
+        result=res,
+        sensors=sens,
+        spec=spec,
+        meta={"seed": 3, "n_cycles": N_CYCLES, "engine": "si-1cyl", "note": "test"},
+    )
 
 
 def _arrays(ds):
@@ -52,8 +68,12 @@ def test_round_trip(tmp_path, dataset, ext):
         assert got[k].dtype == v.dtype, k
         np.testing.assert_array_equal(got[k], v, err_msg=k)  # exact: nothing is resampled or cast
     for k in je.OperatingPoint.__dataclass_fields__:
-        np.testing.assert_array_equal(np.asarray(getattr(back.ops, k)), np.asarray(getattr(dataset.ops, k)))
-    assert back.meta["seed"] == 3 and back.meta["n_cycles"] == N_CYCLES and back.meta["note"] == "test"
+        np.testing.assert_array_equal(
+            np.asarray(getattr(back.ops, k)), np.asarray(getattr(dataset.ops, k))
+        )
+    assert (
+        back.meta["seed"] == 3 and back.meta["n_cycles"] == N_CYCLES and back.meta["note"] == "test"
+    )
     assert back.meta["complete"] and back.n_ops == 3
     # Classes come back: a SimResult with its Wiebe, and the wheel's ToothTimes.
     assert type(back.result) is je.SimResult and type(back.result.wiebe) is je.Wiebe
@@ -77,8 +97,16 @@ def test_hdf5_layout_names(tmp_path, dataset):
     with h5py.File(path, "r") as f:
         assert f.attrs["format"] == "jaxengine-dataset"
         # Found by the exact dataset names: result fields and sensor outputs at the root too.
-        for name in ("pressure", "omega", "mfb50_deg", "imep_pa", "pmax_pa", "misfire", "tooth_time",
-                     "tooth_angle_deg"):
+        for name in (
+            "pressure",
+            "omega",
+            "mfb50_deg",
+            "imep_pa",
+            "pmax_pa",
+            "misfire",
+            "tooth_time",
+            "tooth_angle_deg",
+        ):
             assert name in f, name
         assert f["pressure"].shape == (3, N_CYCLES, 1, 360)
         assert f["wiebe/start_deg"].shape == (3, N_CYCLES, 1)
@@ -89,16 +117,22 @@ def test_hdf5_layout_names(tmp_path, dataset):
 
 def test_fields_subset_and_select(tmp_path, run):
     spec, ops, res, sens = run
-    w = jio.DatasetWriter(tmp_path / "sub.h5", spec=spec, ops=ops, header={"seed": 3, "n_cycles": N_CYCLES},
-                          fields=["pressure", "imep_pa"])
+    w = jio.DatasetWriter(
+        tmp_path / "sub.h5",
+        spec=spec,
+        ops=ops,
+        header={"seed": 3, "n_cycles": N_CYCLES},
+        fields=["pressure", "imep_pa"],
+    )
     w.write([0, 1, 2], res, sens)
     ds = jio.load(tmp_path / "sub.h5", ops=[2])
     assert isinstance(ds.result, jio.Record) and set(ds.result.fields()) == {"pressure", "imep_pa"}
     np.testing.assert_array_equal(ds.result.pressure[0], np.asarray(res.pressure)[2])
     assert ds.meta["op_index"].tolist() == [2]
     with pytest.raises(ValueError, match="not result fields"):
-        jio.DatasetWriter(tmp_path / "bad.h5", spec=spec, ops=ops, header={}, fields=["presure"]).write(
-            [0, 1, 2], res, sens)
+        jio.DatasetWriter(
+            tmp_path / "bad.h5", spec=spec, ops=ops, header={}, fields=["presure"]
+        ).write([0, 1, 2], res, sens)
 
 
 def test_writer_partial_resume_and_refusals(tmp_path, run):
@@ -117,7 +151,9 @@ def test_writer_partial_resume_and_refusals(tmp_path, run):
     with pytest.raises(jio.DatasetError, match="seed=3 but this run has seed=4"):
         jio.DatasetWriter(path, spec=spec, ops=ops, header={**header, "seed": 4}, resume=True)
     with pytest.raises(jio.DatasetError, match="operating points differ"):
-        jio.DatasetWriter(path, spec=spec, ops=maps.grid(speed_rpm=[1.0e3, 2e3, 3e3]), header=header, resume=True)
+        jio.DatasetWriter(
+            path, spec=spec, ops=maps.grid(speed_rpm=[1.0e3, 2e3, 3e3]), header=header, resume=True
+        )
     w2 = jio.DatasetWriter(path, spec=spec, ops=ops, header=header, resume=True)
     assert w2.pending().tolist() == [0, 2]
     w2.write([0, 2], take(res, [0, 2]), take(sens, [0, 2]))

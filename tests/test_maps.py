@@ -17,8 +17,13 @@ import jaxengine.maps as maps
 def _run_float32(code: str, *, devices: int = 1, timeout: int = 600) -> str:
     env = dict(os.environ, JAX_ENABLE_X64="0", JAX_PLATFORMS="cpu")
     env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
-    p = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], env=env, capture_output=True, text=True,
-                       timeout=timeout)
+    p = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
     return p.stdout
 
@@ -35,10 +40,15 @@ def test_grid_order_and_base():
 
 @pytest.mark.parametrize(
     "kwargs, match",
-    [({"sped_rpm": [1000]}, "unknown operating-point field 'sped_rpm' \\(did you mean 'speed_rpm'"),
-     ({"speed_rpm": [1000, 30000]}, "speed_rpm = 30000 is outside"),
-     ({"vis": [0.5]}, "vis must be 0 or 1"),
-     ({"afr": [float("nan")]}, "afr has a non-finite value")],
+    [
+        (
+            {"sped_rpm": [1000]},
+            "unknown operating-point field 'sped_rpm' \\(did you mean 'speed_rpm'",
+        ),
+        ({"speed_rpm": [1000, 30000]}, "speed_rpm = 30000 is outside"),
+        ({"vis": [0.5]}, "vis must be 0 or 1"),
+        ({"afr": [float("nan")]}, "afr has a non-finite value"),
+    ],
 )
 def test_grid_errors(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -47,8 +57,13 @@ def test_grid_errors(kwargs, match):
 
 def test_latin_hypercube_strata():
     n = 16
-    ops = maps.latin_hypercube(n, key=jax.random.key(0), speed_rpm=(1000.0, 5000.0),
-                               intake_pressure_bar=(0.3, 1.0), vis=(0, 1))
+    ops = maps.latin_hypercube(
+        n,
+        key=jax.random.key(0),
+        speed_rpm=(1000.0, 5000.0),
+        intake_pressure_bar=(0.3, 1.0),
+        vis=(0, 1),
+    )
     for name, (lo, hi) in (("speed_rpm", (1000.0, 5000.0)), ("intake_pressure_bar", (0.3, 1.0))):
         x = (np.asarray(getattr(ops, name)) - lo) / (hi - lo)
         assert np.all((x >= 0) & (x <= 1))
@@ -94,16 +109,27 @@ def test_map_file(tmp_path):
 
 @pytest.mark.parametrize(
     "text, match",
-    [("[grid]\nsped_rpm = [1000]\n", r"design.toml: \[grid\] unknown field 'sped_rpm' \(did you mean 'speed_rpm'"),
-     ("[grid]\nspeed_rpm = [1000, 25000]\n", r"design.toml: \[grid\] speed_rpm = 25000 is outside"),
-     ("[points]\nmisfire_rate = 1.5\n", r"'points' must be an array of tables"),
-     ("[[points]]\nmisfire_rate = 1.5\n", r"\[points 1\] misfire_rate = 1.5 is outside"),
-     ("engin = 'dmb-i4'\n", r"unknown field 'engin' \(did you mean 'engine'"),
-     ("[lhs]\nspeed_rpm = [1000, 2000]\n", r"\[lhs\] needs n ="),
-     ("[grid]\nspeed_rpm = 'fast'\n", r"speed_rpm must be a number or a list"),
-     ("cycles = 0\n", r"cycles = 0 must be an integer >= 1"),
-     ("[target]\nquantity = 'torque'\nvalues = [1]\nvary = 'fuel_mass_mg'\n", r"quantity must be one of"),
-     ("[grid\n", r"not valid TOML")],
+    [
+        (
+            "[grid]\nsped_rpm = [1000]\n",
+            r"design.toml: \[grid\] unknown field 'sped_rpm' \(did you mean 'speed_rpm'",
+        ),
+        (
+            "[grid]\nspeed_rpm = [1000, 25000]\n",
+            r"design.toml: \[grid\] speed_rpm = 25000 is outside",
+        ),
+        ("[points]\nmisfire_rate = 1.5\n", r"'points' must be an array of tables"),
+        ("[[points]]\nmisfire_rate = 1.5\n", r"\[points 1\] misfire_rate = 1.5 is outside"),
+        ("engin = 'dmb-i4'\n", r"unknown field 'engin' \(did you mean 'engine'"),
+        ("[lhs]\nspeed_rpm = [1000, 2000]\n", r"\[lhs\] needs n ="),
+        ("[grid]\nspeed_rpm = 'fast'\n", r"speed_rpm must be a number or a list"),
+        ("cycles = 0\n", r"cycles = 0 must be an integer >= 1"),
+        (
+            "[target]\nquantity = 'torque'\nvalues = [1]\nvary = 'fuel_mass_mg'\n",
+            r"quantity must be one of",
+        ),
+        ("[grid\n", r"not valid TOML"),
+    ],
 )
 def test_map_file_errors(tmp_path, text, match):
     path = tmp_path / "design.toml"
@@ -120,7 +146,9 @@ def test_schedule_shapes():
     np.testing.assert_array_equal(up.vis, [0, 0, 1, 1, 1])
     s = maps.schedule(maps.hold(a, 3), up, maps.hold(b, 2))
     assert maps.n_points(s) == 10
-    np.testing.assert_allclose(np.asarray(s.intake_pressure_bar)[[0, 2, 3, 7, 9]], [0.4, 0.4, 0.4, 0.9, 0.9])
+    np.testing.assert_allclose(
+        np.asarray(s.intake_pressure_bar)[[0, 2, 3, 7, 9]], [0.4, 0.4, 0.4, 0.9, 0.9]
+    )
     with pytest.raises(ValueError, match="n_cycles >= 2"):
         maps.ramp(a, b, 1)
 
@@ -135,7 +163,8 @@ def test_op_keys_derive_from_seed_and_index():
 def test_batch_sizes_and_sharding_give_identical_draws():
     """Batch sizes 1, 7, 64: the same draws and signals to the bit; sharded over 4 devices: the same
     draws, the signals to float32 rounding (float32)."""
-    out = _run_float32("""
+    out = _run_float32(
+        """
         import jax, numpy as np, jaxengine as je, jaxengine.maps as maps
         assert jax.device_count() == 4 and jax.numpy.zeros(1).dtype == np.float32
         spec = je.presets.get("si-1cyl")
@@ -174,7 +203,9 @@ def test_batch_sizes_and_sharding_give_identical_draws():
         res, _ = maps.simulate_batch(spec, maps.index(ops, slice(0, 32)), shard=True, **{**kw, "sensors": None})
         assert len(res.pressure.sharding.device_set) == 4
         print("misfires", int(np.asarray(ref_res.misfire).sum()))
-        """, devices=4)
+        """,
+        devices=4,
+    )
     assert int(out.split("misfires")[1]) > 0  # the misfire draws were exercised too
 
 
@@ -182,7 +213,9 @@ def test_batch_sizes_and_sharding_give_identical_draws():
 def test_illinois_finds_roots(root):
     from jaxengine.maps._targeting import illinois
 
-    f = lambda x: jnp.tanh(3 * (x - root)) + 0.1 * (x - root) ** 3  # monotone, curved: regula falsi's bad case
+    f = lambda x: (
+        jnp.tanh(3 * (x - root)) + 0.1 * (x - root) ** 3
+    )  # monotone, curved: regula falsi's bad case
     x, fx, ok = jax.jit(lambda: illinois(f, jnp.asarray(0.0), jnp.asarray(3.0), 12))()
     assert bool(ok) and abs(float(x) - root) < 1e-6 and abs(float(fx)) < 1e-5
     x, fx, ok = illinois(f, jnp.asarray(3.5), jnp.asarray(4.0), 12)  # no root inside

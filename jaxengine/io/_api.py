@@ -26,7 +26,9 @@ def format_of(path: str, format: str | None = None) -> str:
     for name, exts in FORMATS.items():
         if ext in exts:
             return name
-    raise DatasetError(f"{path}: unknown extension '{ext}'; use .h5, .mf4 or .mat, or give the format")
+    raise DatasetError(
+        f"{path}: unknown extension '{ext}'; use .h5, .mf4 or .mat, or give the format"
+    )
 
 
 def _sniff(path: str) -> str:
@@ -43,7 +45,9 @@ def _sniff(path: str) -> str:
         if head.startswith(magic):
             return name
     if not head:
-        raise DatasetError(f"{path}: is empty, not a dataset (a run killed before its first batch?)")
+        raise DatasetError(
+            f"{path}: is empty, not a dataset (a run killed before its first batch?)"
+        )
     raise DatasetError(f"{path}: not a jaxengine dataset (neither HDF5, MDF4 nor MATLAB .mat)")
 
 
@@ -60,12 +64,20 @@ def _spec(toml: str):
         return None
 
 
-def assemble(header: dict[str, Any], ops: dict[str, np.ndarray], arrays: dict[str, np.ndarray]) -> Dataset:
+def assemble(
+    header: dict[str, Any], ops: dict[str, np.ndarray], arrays: dict[str, np.ndarray]
+) -> Dataset:
     """Build a `Dataset` from a reader's `(header, ops, arrays)`."""
     classes, statics = header.pop("classes"), header.pop("statics")
-    op = OperatingPoint(**{k: v for k, v in ops.items() if k in OperatingPoint.__dataclass_fields__})
+    op = OperatingPoint(
+        **{k: v for k, v in ops.items() if k in OperatingPoint.__dataclass_fields__}
+    )
     res_arrays = {p.split("/", 1)[1]: a for p, a in arrays.items() if p.startswith("result/")}
-    res_classes = {k[len("result/"):] if k != "result" else "": v for k, v in classes.items() if k.split("/")[0] == "result"}
+    res_classes = {
+        k[len("result/") :] if k != "result" else "": v
+        for k, v in classes.items()
+        if k.split("/")[0] == "result"
+    }
     res_statics = {k.split("/", 1)[1]: v for k, v in statics.items() if k.startswith("result/")}
     result = _tree.unflatten(res_arrays, res_classes, res_statics)
     sensors = {}
@@ -75,10 +87,16 @@ def assemble(header: dict[str, Any], ops: dict[str, np.ndarray], arrays: dict[st
         if pre in arrays:  # a sensor that gave a bare array
             sensors[name] = arrays[pre]
             continue
-        sub = lambda d: {k[len(pre) + 1:] if k != pre else "": v for k, v in d.items() if k == pre or k.startswith(pre + "/")}
+        sub = lambda d: {
+            k[len(pre) + 1 :] if k != pre else "": v
+            for k, v in d.items()
+            if k == pre or k.startswith(pre + "/")
+        }
         sensors[name] = _tree.unflatten(sub(arrays), sub(classes), sub(statics))
     header.pop("done", None)
-    return Dataset(ops=op, result=result, sensors=sensors, spec=_spec(header.get("spec_toml", "")), meta=header)
+    return Dataset(
+        ops=op, result=result, sensors=sensors, spec=_spec(header.get("spec_toml", "")), meta=header
+    )
 
 
 def load(path: str | os.PathLike, *, ops=None) -> Dataset:
@@ -119,7 +137,9 @@ def load(path: str | os.PathLike, *, ops=None) -> Dataset:
     return ds
 
 
-def save(path: str | os.PathLike, ds: Dataset, *, format: str | None = None, overwrite: bool = False) -> None:
+def save(
+    path: str | os.PathLike, ds: Dataset, *, format: str | None = None, overwrite: bool = False
+) -> None:
     """Write a `Dataset` (e.g. from `je.io.load`, or built from a batch of results) to a file.
 
     **Arguments:**
@@ -137,7 +157,9 @@ def save(path: str | os.PathLike, ds: Dataset, *, format: str | None = None, ove
     path = os.fspath(path)
     kind = format_of(path, format)
     if os.path.exists(path) and not overwrite:
-        raise DatasetError(f"{path}: already exists; pass overwrite=True (--overwrite) to replace it")
+        raise DatasetError(
+            f"{path}: already exists; pass overwrite=True (--overwrite) to replace it"
+        )
     meta = dict(ds.meta)
     header = {
         "seed": meta.pop("seed", -1),
@@ -146,8 +168,19 @@ def save(path: str | os.PathLike, ds: Dataset, *, format: str | None = None, ove
         "options": meta.pop("options", {}),
     }
     toml = spec_text(ds.spec) if ds.spec is not None else meta.get("spec_toml", "")
-    for k in ("format", "format_version", "jaxengine_version", "created_utc", "n_ops_total", "classes",
-              "statics", "spec_toml", "done", "complete", "op_index"):
+    for k in (
+        "format",
+        "format_version",
+        "jaxengine_version",
+        "created_utc",
+        "n_ops_total",
+        "classes",
+        "statics",
+        "spec_toml",
+        "done",
+        "complete",
+        "op_index",
+    ):
         meta.pop(k, None)
     header["meta"] = meta
     if kind == "h5":
@@ -159,12 +192,31 @@ def save(path: str | os.PathLike, ds: Dataset, *, format: str | None = None, ove
         os.replace(tmp, path)
         return
     arrays, classes, statics = flatten_outputs(ds.result, ds.sensors)
-    ops = {k: np.atleast_1d(np.asarray(getattr(ds.ops, k))) for k in OperatingPoint.__dataclass_fields__}
+    ops = {
+        k: np.atleast_1d(np.asarray(getattr(ds.ops, k)))
+        for k in OperatingPoint.__dataclass_fields__
+    }
     if kind == "mdf":
         from . import _mdf
 
-        _mdf.write(path, header=header, ops=ops, arrays=arrays, classes=classes, statics=statics, spec_toml=toml)
+        _mdf.write(
+            path,
+            header=header,
+            ops=ops,
+            arrays=arrays,
+            classes=classes,
+            statics=statics,
+            spec_toml=toml,
+        )
     else:
         from . import _mat
 
-        _mat.write(path, header=header, ops=ops, arrays=arrays, classes=classes, statics=statics, spec_toml=toml)
+        _mat.write(
+            path,
+            header=header,
+            ops=ops,
+            arrays=arrays,
+            classes=classes,
+            statics=statics,
+            spec_toml=toml,
+        )

@@ -108,7 +108,9 @@ def _index(indices: np.ndarray):
     return indices
 
 
-def write_batch(path: str, indices, arrays: dict[str, np.ndarray], *, file: h5py.File | None = None):
+def write_batch(
+    path: str, indices, arrays: dict[str, np.ndarray], *, file: h5py.File | None = None
+):
     """Write operating points `indices` (increasing) of every array, then mark them done and flush."""
     indices = np.asarray(indices)
     f = file if file is not None else h5py.File(path, "r+")
@@ -116,7 +118,9 @@ def write_batch(path: str, indices, arrays: dict[str, np.ndarray], *, file: h5py
         sel = _index(indices)
         for p, value in arrays.items():
             if p not in f:
-                raise DatasetError(f"{path}: has no dataset '{p}' to write; it was made by another run")
+                raise DatasetError(
+                    f"{path}: has no dataset '{p}' to write; it was made by another run"
+                )
             f[p][sel] = value
         # The flags go last: a batch killed before this line reads as not done and is redone.
         f.flush()
@@ -175,7 +179,9 @@ def header(f: h5py.File) -> dict[str, Any]:
         **{k: v for k, v in json.loads(a["meta"]).items()},
         "classes": json.loads(a["classes"]),
         "statics": json.loads(a["statics"]),
-        "spec_toml": f["spec"][()].decode() if isinstance(f["spec"][()], bytes) else str(f["spec"][()]),
+        "spec_toml": f["spec"][()].decode()
+        if isinstance(f["spec"][()], bytes)
+        else str(f["spec"][()]),
         "done": done,
         "complete": bool(done.all()),
     }
@@ -195,7 +201,9 @@ def array_paths(f: h5py.File) -> list[str]:
     return out
 
 
-def read(path: str, *, ops=None) -> tuple[dict[str, Any], dict[str, np.ndarray], dict[str, np.ndarray]]:
+def read(
+    path: str, *, ops=None
+) -> tuple[dict[str, Any], dict[str, np.ndarray], dict[str, np.ndarray]]:
     """Read `(header, ops_arrays, arrays)` of the done operating points (or of those in `ops`)."""
     with open_file(path) as f:
         try:

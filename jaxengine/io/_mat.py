@@ -32,8 +32,9 @@ def write(path: str, *, header, ops, arrays, classes, statics, spec_toml: str) -
     except ImportError:
         raise DatasetError("MATLAB export needs scipy: pip install scipy") from None
     n_ops = len(ops["speed_rpm"])
-    text = _portable.pack(header, n_ops=n_ops, arrays=arrays, classes=classes, statics=statics,
-                          spec_toml=spec_toml)
+    text = _portable.pack(
+        header, n_ops=n_ops, arrays=arrays, classes=classes, statics=statics, spec_toml=spec_toml
+    )
     data = {
         "jaxengine": text,
         "spec_toml": spec_toml,
@@ -46,8 +47,10 @@ def write(path: str, *, header, ops, arrays, classes, statics, spec_toml: str) -
     try:
         scipy.io.savemat(path, data, long_field_names=True, oned_as="column")
     except ValueError as e:
-        raise DatasetError(f"{path}: cannot write MAT v5 ({e}); MAT v5 holds at most 2 GiB per "
-                           "array, write HDF5 (.h5, which MATLAB reads with h5read) instead") from None
+        raise DatasetError(
+            f"{path}: cannot write MAT v5 ({e}); MAT v5 holds at most 2 GiB per "
+            "array, write HDF5 (.h5, which MATLAB reads with h5read) instead"
+        ) from None
 
 
 def read(path: str):
@@ -56,9 +59,13 @@ def read(path: str):
     try:
         m = scipy.io.loadmat(path, simplify_cells=True)
     except Exception as e:
-        raise DatasetError(f"{path}: not a readable MATLAB file, it may be truncated ({e})") from None
+        raise DatasetError(
+            f"{path}: not a readable MATLAB file, it may be truncated ({e})"
+        ) from None
     if "jaxengine" not in m:
-        raise DatasetError(f"{path}: a MATLAB file but not a jaxengine dataset (no 'jaxengine' header)")
+        raise DatasetError(
+            f"{path}: a MATLAB file but not a jaxengine dataset (no 'jaxengine' header)"
+        )
     h = _portable.unpack(path, str(m["jaxengine"]), "MATLAB")
     n = h["n_ops_total"]
     layout = h.pop("layout")

@@ -24,10 +24,26 @@ from . import _portable
 from ._errors import DatasetError
 
 
-_UNITS = {"pressure": "Pa", "temperature": "K", "omega": "rad/s", "volume": "m^3", "time": "s",
-          "trapped_mass": "kg", "energy_j": "J"}
-_SUFFIX_UNITS = {"_pa": "Pa", "_deg": "deg", "_s": "s", "_k": "K", "_bar": "bar", "_rpm": "1/min",
-                 "_mg": "mg", "_j": "J", "_hz": "Hz"}
+_UNITS = {
+    "pressure": "Pa",
+    "temperature": "K",
+    "omega": "rad/s",
+    "volume": "m^3",
+    "time": "s",
+    "trapped_mass": "kg",
+    "energy_j": "J",
+}
+_SUFFIX_UNITS = {
+    "_pa": "Pa",
+    "_deg": "deg",
+    "_s": "s",
+    "_k": "K",
+    "_bar": "bar",
+    "_rpm": "1/min",
+    "_mg": "mg",
+    "_j": "J",
+    "_hz": "Hz",
+}
 
 
 def _unit(name: str) -> str:
@@ -52,8 +68,9 @@ def write(path: str, *, header, ops, arrays, classes, statics, spec_toml: str) -
     from asammdf import MDF, Signal
 
     n_ops = len(ops["speed_rpm"])
-    text = _portable.pack(header, n_ops=n_ops, arrays=arrays, classes=classes, statics=statics,
-                          spec_toml=spec_toml)
+    text = _portable.pack(
+        header, n_ops=n_ops, arrays=arrays, classes=classes, statics=statics, spec_toml=spec_toml
+    )
     get = lambda p: arrays.get(f"result/{p}")
     n_samples = get("crank_angle_deg").shape[-1] if get("crank_angle_deg") is not None else None
     n_cycles = get("cycle_start_s").shape[-1] if get("cycle_start_s") is not None else None
@@ -61,8 +78,10 @@ def write(path: str, *, header, ops, arrays, classes, statics, spec_toml: str) -
     mdf = MDF(version="4.10")
     idx = np.arange(n_ops, dtype=np.float64)
     mdf.append(
-        [Signal(np.asarray(v), idx, name=k, unit=_unit(k), comment=json.dumps({"op_field": k}))
-         for k, v in ops.items()],
+        [
+            Signal(np.asarray(v), idx, name=k, unit=_unit(k), comment=json.dumps({"op_field": k}))
+            for k, v in ops.items()
+        ],
         acq_name="operating points",
     )
     for i in range(n_ops):
@@ -79,29 +98,44 @@ def write(path: str, *, header, ops, arrays, classes, statics, spec_toml: str) -
             else:
                 kind, split = "samples", 0
                 per = lambda m: a.reshape(-1)
-            inner = sh[1:1 + split] if kind != "samples" else ()
+            inner = sh[1 : 1 + split] if kind != "samples" else ()
             cyl = n_cyl is not None and len(inner) == 1 and inner[0] == n_cyl
             for m in np.ndindex(*inner):
                 samples = np.ascontiguousarray(per(m))
                 key = (kind, samples.size)
                 comment = json.dumps({"path": p, "op": i, "index": list(m), "kind": kind})
                 groups.setdefault(key, []).append(
-                    dict(samples=samples, name=_channel_name(p, m, cyl), unit=_unit(p.split("/")[-1]),
-                         comment=comment)
+                    dict(
+                        samples=samples,
+                        name=_channel_name(p, m, cyl),
+                        unit=_unit(p.split("/")[-1]),
+                        comment=comment,
+                    )
                 )
         for (kind, size), signals in groups.items():
             master = np.arange(size, dtype=np.float64)
             if kind == "angle" and get("time") is not None and get("cycle_start_s") is not None:
-                t = get("cycle_start_s")[i][:, None].astype(np.float64) + get("time")[i].astype(np.float64)
+                t = get("cycle_start_s")[i][:, None].astype(np.float64) + get("time")[i].astype(
+                    np.float64
+                )
                 master = t.reshape(-1)
             elif kind == "cycle" and get("cycle_start_s") is not None:
                 master = get("cycle_start_s")[i].astype(np.float64)
             if not np.all(np.isfinite(master)):
-                master = np.arange(size, dtype=np.float64)  # a failed simulation (NaN time): index it
-            name = {"angle": f"op{i} crank angle", "cycle": f"op{i} cycle"}.get(kind, f"op{i} samples {size}")
+                master = np.arange(
+                    size, dtype=np.float64
+                )  # a failed simulation (NaN time): index it
+            name = {"angle": f"op{i} crank angle", "cycle": f"op{i} cycle"}.get(
+                kind, f"op{i} samples {size}"
+            )
             mdf.append([Signal(timestamps=master, **kw) for kw in signals], acq_name=name)
-    mdf.attach(text.encode(), file_name="jaxengine.json", comment="jaxengine dataset header",
-               mime="application/json", embedded=True)
+    mdf.attach(
+        text.encode(),
+        file_name="jaxengine.json",
+        comment="jaxengine dataset header",
+        mime="application/json",
+        embedded=True,
+    )
     root, ext = os.path.splitext(path)
     # asammdf picks the suffix itself, so use the path it reports; the rename makes the file whole.
     tmp = mdf.save(f"{root}.part{ext or '.mf4'}", overwrite=True)
@@ -132,7 +166,9 @@ def read(path: str):
             if str(getattr(at, "file_name", "")).endswith("jaxengine.json"):
                 text = mdf.extract_attachment(k)[0]
         if text is None:
-            raise DatasetError(f"{path}: an MDF file but not a jaxengine dataset (no jaxengine.json attachment)")
+            raise DatasetError(
+                f"{path}: an MDF file but not a jaxengine dataset (no jaxengine.json attachment)"
+            )
         h = _portable.unpack(path, bytes(text).decode(), "MDF4")
         n = h["n_ops_total"]
         layout = h.pop("layout")
@@ -163,7 +199,9 @@ def read(path: str):
     except DatasetError:
         raise
     except Exception as e:
-        raise DatasetError(f"{path}: damaged jaxengine MDF4 file ({type(e).__name__}: {e})") from None
+        raise DatasetError(
+            f"{path}: damaged jaxengine MDF4 file ({type(e).__name__}: {e})"
+        ) from None
     finally:
         mdf.close()
     return h, ops, arrays

@@ -10,26 +10,30 @@ from . import _hdf5
 from ._errors import DatasetError
 
 
-def pack(header, *, n_ops: int, arrays: dict[str, np.ndarray], classes, statics, spec_toml: str) -> str:
+def pack(
+    header, *, n_ops: int, arrays: dict[str, np.ndarray], classes, statics, spec_toml: str
+) -> str:
     """JSON of everything but the arrays, with each array's per-op shape and dtype (`layout`)."""
     from .. import __version__
 
-    return _hdf5._json({
-        "format": _hdf5.FORMAT,
-        "format_version": _hdf5.FORMAT_VERSION,
-        "jaxengine_version": __version__,
-        "created_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "n_ops": n_ops,
-        "seed": int(header.get("seed", -1)),
-        "n_cycles": int(header.get("n_cycles", -1)),
-        "engine": str(header.get("engine", "")),
-        "options": header.get("options", {}),
-        "meta": header.get("meta", {}),
-        "classes": classes,
-        "statics": statics,
-        "spec_toml": spec_toml,
-        "layout": {p: [list(a.shape[1:]), a.dtype.str] for p, a in arrays.items()},
-    })
+    return _hdf5._json(
+        {
+            "format": _hdf5.FORMAT,
+            "format_version": _hdf5.FORMAT_VERSION,
+            "jaxengine_version": __version__,
+            "created_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+            "n_ops": n_ops,
+            "seed": int(header.get("seed", -1)),
+            "n_cycles": int(header.get("n_cycles", -1)),
+            "engine": str(header.get("engine", "")),
+            "options": header.get("options", {}),
+            "meta": header.get("meta", {}),
+            "classes": classes,
+            "statics": statics,
+            "spec_toml": spec_toml,
+            "layout": {p: [list(a.shape[1:]), a.dtype.str] for p, a in arrays.items()},
+        }
+    )
 
 
 def unpack(path: str, text: str, kind: str) -> dict[str, Any]:
@@ -39,10 +43,14 @@ def unpack(path: str, text: str, kind: str) -> dict[str, Any]:
     except (TypeError, ValueError):
         h = None
     if not isinstance(h, dict) or h.get("format") != _hdf5.FORMAT:
-        raise DatasetError(f"{path}: a {kind} file but not a jaxengine dataset (no jaxengine header)")
+        raise DatasetError(
+            f"{path}: a {kind} file but not a jaxengine dataset (no jaxengine header)"
+        )
     if int(h.get("format_version", 0)) > _hdf5.FORMAT_VERSION:
-        raise DatasetError(f"{path}: dataset format_version {h['format_version']} is newer than this "
-                           "jaxengine reads; upgrade jaxengine")
+        raise DatasetError(
+            f"{path}: dataset format_version {h['format_version']} is newer than this "
+            "jaxengine reads; upgrade jaxengine"
+        )
     n = int(h.pop("n_ops"))
     meta = h.pop("meta", {})
     h.update(meta)

@@ -24,7 +24,9 @@ def _field_names(obj: Any) -> tuple[str, ...]:
     return tuple(f.name for f in dataclasses.fields(obj))
 
 
-def flatten(obj: Any, prefix: str = "", keep=None) -> tuple[dict[str, np.ndarray], dict[str, str], dict[str, Any]]:
+def flatten(
+    obj: Any, prefix: str = "", keep=None
+) -> tuple[dict[str, np.ndarray], dict[str, str], dict[str, Any]]:
     """Walk the dataclass fields of `obj` (an `eqx.Module`, nested Modules included).
 
     `keep` (a set of top-level field names) leaves the other fields out.
@@ -95,7 +97,9 @@ def _build(class_name: str, values: dict[str, Any]):
     cls = _import_class(class_name)
     if cls is not None:
         names = {f.name for f in dataclasses.fields(cls)}
-        if names == set(values) or (set(values) <= names and _all_optional(cls, names - set(values))):
+        if names == set(values) or (
+            set(values) <= names and _all_optional(cls, names - set(values))
+        ):
             # As jax's unflatten does for eqx.Modules: no __init__, so numpy arrays stay numpy.
             obj = object.__new__(cls)
             for f in dataclasses.fields(cls):
@@ -111,7 +115,9 @@ def _all_optional(cls, missing: set[str]) -> bool:
     return True
 
 
-def unflatten(arrays: dict[str, Any], classes: dict[str, str], statics: dict[str, Any], prefix: str = ""):
+def unflatten(
+    arrays: dict[str, Any], classes: dict[str, str], statics: dict[str, Any], prefix: str = ""
+):
     """Inverse of `flatten`. Missing classes (or fields left out when writing) give a `Record`."""
     values: dict[str, Any] = {}
     depth = prefix.count("/") + 1 if prefix else 0

@@ -19,12 +19,16 @@ def spec_text(spec: Any) -> str:
         return spec
     try:
         from .. import spec_to_toml
-    except ImportError:  # a jaxengine without spec TOML support: the file keeps the engine name only
+    except (
+        ImportError
+    ):  # a jaxengine without spec TOML support: the file keeps the engine name only
         return ""
     return spec_to_toml(spec)
 
 
-def flatten_outputs(result: Any, sensors: dict[str, Any] | None, fields: Sequence[str] | None = None):
+def flatten_outputs(
+    result: Any, sensors: dict[str, Any] | None, fields: Sequence[str] | None = None
+):
     """`(arrays, classes, statics)` of a result and its sensor outputs, paths under `result/`, `sensors/`.
 
     `fields` keeps only those top-level result fields (all sensor outputs are kept).
@@ -33,8 +37,12 @@ def flatten_outputs(result: Any, sensors: dict[str, Any] | None, fields: Sequenc
         names = set(_tree._field_names(result))
         unknown = set(fields) - names
         if unknown:
-            raise ValueError(f"fields={sorted(unknown)} are not result fields; choose from {sorted(names)}")
-    arrays, classes, statics = _tree.flatten(result, "result", keep=None if fields is None else set(fields))
+            raise ValueError(
+                f"fields={sorted(unknown)} are not result fields; choose from {sorted(names)}"
+            )
+    arrays, classes, statics = _tree.flatten(
+        result, "result", keep=None if fields is None else set(fields)
+    )
     for name, out in (sensors or {}).items():
         if _tree._is_node(out):
             a, c, s = _tree.flatten(out, f"sensors/{name}")
@@ -101,14 +109,19 @@ class DatasetWriter:
                     f"{self.path}: already exists; pass --overwrite to replace it or --resume to finish it"
                 )
         elif resume and os.path.exists(self.path + ".tmp"):
-            os.remove(self.path + ".tmp")  # a first batch killed before its rename: nothing was kept
+            os.remove(
+                self.path + ".tmp"
+            )  # a first batch killed before its rename: nothing was kept
 
     def _check_resumable(self) -> None:
         with _hdf5.open_file(self.path) as f:
             h = _hdf5.header(f)
             ops = {k: f["ops"][k][:] for k in f["ops"]}
         theirs = {k: h[k] for k in ("seed", "n_cycles", "options")}
-        ours = {k: _hdf5.json.loads(_hdf5._json(self.header.get(k, {} if k == "options" else -1))) for k in theirs}
+        ours = {
+            k: _hdf5.json.loads(_hdf5._json(self.header.get(k, {} if k == "options" else -1)))
+            for k in theirs
+        }
         for k in theirs:
             if theirs[k] != ours[k]:
                 raise DatasetError(
@@ -116,7 +129,9 @@ class DatasetWriter:
                     f"{k}={ours[k]}; rerun with the same settings or pass --overwrite"
                 )
         if h["spec_toml"] != self.spec_toml:
-            raise DatasetError(f"{self.path}: cannot resume, it holds another engine spec; pass --overwrite")
+            raise DatasetError(
+                f"{self.path}: cannot resume, it holds another engine spec; pass --overwrite"
+            )
         for k, v in self.ops.items():
             if k not in ops or ops[k].shape != v.shape or not np.array_equal(ops[k], v):
                 raise DatasetError(
@@ -141,8 +156,14 @@ class DatasetWriter:
             tmp = self.path + ".tmp"
             layout = {p: (a.shape[1:], a.dtype) for p, a in arrays.items()}
             _hdf5.create(
-                tmp, n_ops=self.n_ops, ops=self.ops, layout=layout, classes=classes, statics=statics,
-                spec_toml=self.spec_toml, header=self.header,
+                tmp,
+                n_ops=self.n_ops,
+                ops=self.ops,
+                layout=layout,
+                classes=classes,
+                statics=statics,
+                spec_toml=self.spec_toml,
+                header=self.header,
             )
             _hdf5.write_batch(tmp, indices, arrays)
             os.replace(tmp, self.path)  # atomic: the file exists only once it holds a whole batch

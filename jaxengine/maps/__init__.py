@@ -10,12 +10,12 @@
 """
 
 from ._batch import (
+    LANES as LANES,
+    SENSOR_STREAM as SENSOR_STREAM,
     iterate_batches as iterate_batches,
     op_key as op_key,
     op_keys as op_keys,
     run as run,
-    LANES as LANES,
-    SENSOR_STREAM as SENSOR_STREAM,
     simulate_batch as simulate_batch,
 )
 from ._design import (
@@ -25,13 +25,18 @@ from ._design import (
     latin_hypercube as latin_hypercube,
     n_points as n_points,
 )
-from ._mapfile import load_map as load_map, MapFile as MapFile, parse_map as parse_map
+from ._mapfile import MapFile as MapFile, load_map as load_map, parse_map as parse_map
+from ._schedule import (
+    hold as hold,
+    ramp as ramp,
+    schedule as schedule,
+    simulate_schedule as simulate_schedule,
+)
 from ._sensors import DatasetSensors as DatasetSensors
-from ._schedule import hold as hold, ramp as ramp, schedule as schedule, simulate_schedule as simulate_schedule
 from ._targeting import (
     QUANTITIES as QUANTITIES,
+    VARIABLES as VARIABLES,
+    Target as Target,
     solve_target as solve_target,
     solve_targets as solve_targets,
-    Target as Target,
-    VARIABLES as VARIABLES,
 )

@@ -35,7 +35,9 @@ def op_keys(seed: int, indices) -> jax.Array:
 
 
 @eqx.filter_jit
-def _batch(spec, ops, keys, n_cycles: int, options: dict, sensors: Sensors | None, mesh: Mesh | None):
+def _batch(
+    spec, ops, keys, n_cycles: int, options: dict, sensors: Sensors | None, mesh: Mesh | None
+):
     import jaxengine as je  # at trace time: jaxengine imports this package
 
     def one(op, key):
@@ -54,8 +56,13 @@ def _batch(spec, ops, keys, n_cycles: int, options: dict, sensors: Sensors | Non
         out = sensors(res, jax.random.fold_in(key, SENSOR_STREAM)) if sensors is not None else {}
         return res, out
 
-    return jax.shard_map(local, mesh=mesh, in_specs=(PartitionSpec(), PartitionSpec("ops"), PartitionSpec("ops")),
-                         out_specs=PartitionSpec("ops"), check_vma=False)(spec, ops, keys)
+    return jax.shard_map(
+        local,
+        mesh=mesh,
+        in_specs=(PartitionSpec(), PartitionSpec("ops"), PartitionSpec("ops")),
+        out_specs=PartitionSpec("ops"),
+        check_vma=False,
+    )(spec, ops, keys)
 
 
 def _pad(ops: OperatingPoint, indices: np.ndarray, size: int):
@@ -118,7 +125,9 @@ def simulate_batch(
     n = n_points(ops)
     indices = np.arange(n) if indices is None else np.asarray(indices)
     if len(indices) != n:
-        raise ValueError(f"indices has {len(indices)} entries but ops has {n} operating points; give one each.")
+        raise ValueError(
+            f"indices has {len(indices)} entries but ops has {n} operating points; give one each."
+        )
     if int(lanes) < 1:
         raise ValueError(f"lanes must be >= 1, got {lanes}.")
     mesh = _mesh(shard)
@@ -128,7 +137,7 @@ def simulate_batch(
     parts = []
     for start in range(0, size, width):
         sub = _take(ops_p, slice(start, start + width))
-        keys = op_keys(seed, idx_p[start:start + width])
+        keys = op_keys(seed, idx_p[start : start + width])
         if mesh is not None:
             sub, keys = jax.device_put((sub, keys), NamedSharding(mesh, PartitionSpec("ops")))
         parts.append(_batch(spec, sub, keys, int(n_cycles), dict(options), sensors, mesh))
@@ -173,15 +182,32 @@ def iterate_batches(
     check_operating_point(_take(jax.tree.map(jnp.atleast_1d, ops), todo))
     bs = min(int(batch_size), max(len(todo), 1))
     for start in range(0, len(todo), bs):
-        idx = todo[start:start + bs]
+        idx = todo[start : start + bs]
         sub = _take(jax.tree.map(jnp.atleast_1d, ops), idx)
-        res, out = simulate_batch(spec, sub, n_cycles=n_cycles, seed=seed, indices=idx, sensors=sensors,
-                                  shard=shard, **options)
+        res, out = simulate_batch(
+            spec,
+            sub,
+            n_cycles=n_cycles,
+            seed=seed,
+            indices=idx,
+            sensors=sensors,
+            shard=shard,
+            **options,
+        )
         yield idx, res, out
 
 
-def run(spec, ops: OperatingPoint, *, n_cycles: int, seed: int, batch_size: int = LANES,
-        sensors: Sensors | None = None, shard: bool | None = None, **options):
+def run(
+    spec,
+    ops: OperatingPoint,
+    *,
+    n_cycles: int,
+    seed: int,
+    batch_size: int = LANES,
+    sensors: Sensors | None = None,
+    shard: bool | None = None,
+    **options,
+):
     """Simulate a whole map in batches and return `(result, sensor_outputs)` over all its points.
 
     !!! example
@@ -189,6 +215,17 @@ def run(spec, ops: OperatingPoint, *, n_cycles: int, seed: int, batch_size: int 
         res, sens = je.maps.run(spec, je.maps.grid(speed_rpm=[1000, 2000, 4000]), n_cycles=10, seed=0)
         ```
     """
-    parts = [jax.device_get(b[1:]) for b in iterate_batches(
-        spec, ops, n_cycles=n_cycles, seed=seed, batch_size=batch_size, sensors=sensors, shard=shard, **options)]
+    parts = [
+        jax.device_get(b[1:])
+        for b in iterate_batches(
+            spec,
+            ops,
+            n_cycles=n_cycles,
+            seed=seed,
+            batch_size=batch_size,
+            sensors=sensors,
+            shard=shard,
+            **options,
+        )
+    ]
     return jax.tree.map(lambda *xs: np.concatenate(xs), *parts)

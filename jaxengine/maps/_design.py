@@ -28,9 +28,13 @@ def _check_value(name: str, value, where: str = "") -> None:
         raise ValueError(f"{where}{name} has a non-finite value; give finite numbers.")
     bad = v[(v < lo) | (v > hi)]
     if bad.size:
-        raise ValueError(f"{where}{name} = {bad.ravel()[0]:g} is outside the admissible range [{lo:g}, {hi:g}].")
+        raise ValueError(
+            f"{where}{name} = {bad.ravel()[0]:g} is outside the admissible range [{lo:g}, {hi:g}]."
+        )
     if name == "vis" and not np.all((v == 0) | (v == 1)):
-        raise ValueError(f"{where}vis must be 0 or 1 (the VIS switch), not {v[(v != 0) & (v != 1)][0]:g}.")
+        raise ValueError(
+            f"{where}vis must be 0 or 1 (the VIS switch), not {v[(v != 0) & (v != 1)][0]:g}."
+        )
 
 
 def _base_values(base: OperatingPoint | None) -> dict[str, float]:
@@ -85,7 +89,9 @@ def latin_hypercube(
     for name, r in ranges.items():
         _check_field(name)
         if np.shape(r) != (2,) or not r[0] <= r[1]:
-            raise ValueError(f"latin_hypercube range {name}={r!r} must be (low, high) with low <= high.")
+            raise ValueError(
+                f"latin_hypercube range {name}={r!r} must be (low, high) with low <= high."
+            )
         _check_value(name, r)
     keys = jax.random.split(key, 2 * max(len(ranges), 1))
     columns = {k: np.broadcast_to(v, (n,)).astype(float) for k, v in _base_values(base).items()}
@@ -99,7 +105,10 @@ def latin_hypercube(
 
 def concat(*ops: OperatingPoint) -> OperatingPoint:
     """Join operating-point batches (or single points) along the leading axis."""
-    cols = {k: np.concatenate([np.atleast_1d(np.asarray(getattr(o, k))) for o in ops]) for k in OPERATING_POINT_FIELDS}
+    cols = {
+        k: np.concatenate([np.atleast_1d(np.asarray(getattr(o, k))) for o in ops])
+        for k in OPERATING_POINT_FIELDS
+    }
     return OperatingPoint(**cols)
 
 

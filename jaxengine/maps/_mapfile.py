@@ -42,8 +42,19 @@ from .._operating_point import OPERATING_POINT_FIELDS, OperatingPoint
 from . import _design
 
 
-_TOP = ("engine", "cycles", "seed", "step_deg", "output_step_deg", "warmup_cycles", "base", "grid", "lhs",
-        "points", "target")
+_TOP = (
+    "engine",
+    "cycles",
+    "seed",
+    "step_deg",
+    "output_step_deg",
+    "warmup_cycles",
+    "base",
+    "grid",
+    "lhs",
+    "points",
+    "target",
+)
 _TARGET = ("quantity", "values", "vary", "bounds", "cycles")
 
 
@@ -73,10 +84,17 @@ def _fields(source: str, section: str, table: dict, allow=()) -> dict[str, Any]:
             continue
         if name not in OPERATING_POINT_FIELDS:
             raise _unknown(source, section, name, OPERATING_POINT_FIELDS + tuple(allow))
-        if isinstance(value, (dict, bool)) or (
-            isinstance(value, list) and not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
-        ) or isinstance(value, str):
-            raise ValueError(f"{source}: [{section}] {name} must be a number or a list of numbers, not {value!r}")
+        if (
+            isinstance(value, (dict, bool))
+            or (
+                isinstance(value, list)
+                and not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+            )
+            or isinstance(value, str)
+        ):
+            raise ValueError(
+                f"{source}: [{section}] {name} must be a number or a list of numbers, not {value!r}"
+            )
         _design._check_value(name, value, f"{source}: [{section}] ")
         out[name] = value
     return out
@@ -97,9 +115,15 @@ def parse_map(text: str, source: str = "<map>") -> MapFile:
             raise _unknown(source, "", key, _TOP)
     for key in ("base", "grid", "lhs", "target"):
         if key in doc and not isinstance(doc[key], dict):
-            raise ValueError(f"{source}: '{key}' must be a table: write [{key}] on its own line, fields below")
-    if "points" in doc and not (isinstance(doc["points"], list) and all(isinstance(p, dict) for p in doc["points"])):
-        raise ValueError(f"{source}: 'points' must be an array of tables: write [[points]] above each point")
+            raise ValueError(
+                f"{source}: '{key}' must be a table: write [{key}] on its own line, fields below"
+            )
+    if "points" in doc and not (
+        isinstance(doc["points"], list) and all(isinstance(p, dict) for p in doc["points"])
+    ):
+        raise ValueError(
+            f"{source}: 'points' must be an array of tables: write [[points]] above each point"
+        )
     base = _fields(source, "base", doc.get("base", {}))
     base_op = OperatingPoint(**base)
     parts = []
@@ -115,12 +139,18 @@ def parse_map(text: str, source: str = "<map>") -> MapFile:
         if not isinstance(lhs.get("n"), int) or lhs["n"] < 1:
             raise ValueError(f"{source}: [lhs] needs n = <number of points, >= 1>")
         key = jax.random.key(int(lhs.get("seed", 0)))
-        parts.append(_design.latin_hypercube(lhs["n"], key=key, base=base_op, **{k: tuple(r) for k, r in ranges.items()}))
+        parts.append(
+            _design.latin_hypercube(
+                lhs["n"], key=key, base=base_op, **{k: tuple(r) for k, r in ranges.items()}
+            )
+        )
     for j, p in enumerate(doc.get("points", [])):
         pt = _fields(source, f"points {j + 1}", p)
         for k, v in pt.items():
             if isinstance(v, list):
-                raise ValueError(f"{source}: [[points]] {j + 1}: {k} must be one number, not a list")
+                raise ValueError(
+                    f"{source}: [[points]] {j + 1}: {k} must be one number, not a list"
+                )
         parts.append(_design.grid(base_op, **{k: [v] for k, v in pt.items()}))
     ops = _design.concat(*parts) if parts else _design.grid(base_op)
     target = None
@@ -132,22 +162,34 @@ def parse_map(text: str, source: str = "<map>") -> MapFile:
         from ._targeting import QUANTITIES, VARIABLES
 
         if target.get("quantity") not in QUANTITIES:
-            raise ValueError(f"{source}: [target] quantity must be one of {', '.join(QUANTITIES)}, "
-                             f"not {target.get('quantity')!r}")
+            raise ValueError(
+                f"{source}: [target] quantity must be one of {', '.join(QUANTITIES)}, "
+                f"not {target.get('quantity')!r}"
+            )
         if target.get("vary") not in VARIABLES:
-            raise ValueError(f"{source}: [target] vary must be one of {', '.join(VARIABLES)}, "
-                             f"not {target.get('vary')!r}")
+            raise ValueError(
+                f"{source}: [target] vary must be one of {', '.join(VARIABLES)}, "
+                f"not {target.get('vary')!r}"
+            )
         if not isinstance(target.get("values"), list) or not target["values"]:
             raise ValueError(f"{source}: [target] values must be a non-empty list of numbers")
     options = {k: doc[k] for k in ("step_deg", "output_step_deg", "warmup_cycles") if k in doc}
     for k in ("cycles", "seed", "warmup_cycles"):
         if k in doc and (not isinstance(doc[k], int) or doc[k] < (1 if k == "cycles" else 0)):
-            raise ValueError(f"{source}: {k} = {doc[k]!r} must be an integer >= {1 if k == 'cycles' else 0}")
+            raise ValueError(
+                f"{source}: {k} = {doc[k]!r} must be an integer >= {1 if k == 'cycles' else 0}"
+            )
     for k in ("step_deg", "output_step_deg"):
         if k in doc and not (isinstance(doc[k], (int, float)) and 0 < doc[k] <= 10):
             raise ValueError(f"{source}: {k} = {doc[k]!r} must be a number in (0, 10] degrees")
-    return MapFile(ops=ops, engine=doc.get("engine"), cycles=doc.get("cycles"), seed=doc.get("seed"),
-                   options=options, target=target)
+    return MapFile(
+        ops=ops,
+        engine=doc.get("engine"),
+        cycles=doc.get("cycles"),
+        seed=doc.get("seed"),
+        options=options,
+        target=target,
+    )
 
 
 def load_map(path: str | os.PathLike) -> MapFile:

@@ -44,8 +44,9 @@ def schedule(*parts: OperatingPoint) -> OperatingPoint:
     return concat(*parts)
 
 
-def simulate_schedule(spec, sched: OperatingPoint, *, key: jax.Array, warmup_cycles: int = 3,
-                      sensors=None, **options):
+def simulate_schedule(
+    spec, sched: OperatingPoint, *, key: jax.Array, warmup_cycles: int = 3, sensors=None, **options
+):
     """Simulate a per-cycle schedule: cycle `c` runs at `sched[c]`, keyed `fold_in(key, c)`.
 
     `je.simulate` holds one operating point per call, so this is the quasi-steady transient:

@@ -31,16 +31,22 @@ class DatasetSensors(eqx.Module):
 
         wheel = je.sensors.ToothedWheel() if self.wheel is None else self.wheel
         edges = je.sensors.tooth_edges(res, wheel)
-        jitter = self.jitter_s * jax.random.normal(key, edges.time_rel_s.shape, edges.time_rel_s.dtype)
+        jitter = self.jitter_s * jax.random.normal(
+            key, edges.time_rel_s.shape, edges.time_rel_s.dtype
+        )
         return {"wheel": (edges, jitter)}
 
     def finish(self, res, traced):
         import jaxengine as je
 
         edges, jitter = traced["wheel"]
-        d = np.asarray(res.cycle_duration_s, np.float64)                     # [B, C]
+        d = np.asarray(res.cycle_duration_s, np.float64)  # [B, C]
         starts = np.concatenate([np.zeros(d.shape[:-1] + (1,)), np.cumsum(d, -1)[..., :-1]], -1)
-        t = starts[..., None] + np.asarray(edges.time_rel_s, np.float64) + np.asarray(jitter, np.float64)
+        t = (
+            starts[..., None]
+            + np.asarray(edges.time_rel_s, np.float64)
+            + np.asarray(jitter, np.float64)
+        )
         if self.timer_hz:
             # A free-running timer started with the record captures the last tick before the edge.
             t = np.floor(t * float(self.timer_hz)) / float(self.timer_hz)
@@ -48,6 +54,11 @@ class DatasetSensors(eqx.Module):
         b, c, e = t.shape
         tile = lambda x: np.tile(np.asarray(x).reshape(b, 1, e), (1, c, 1)).reshape(b, c * e)
         cycle = np.broadcast_to(np.repeat(np.arange(c), e), (b, c * e))
-        return {"wheel": je.sensors.ToothTimes(
-            tooth_time=t.reshape(b, c * e), tooth_index=tile(edges.tooth_index),
-            tooth_angle_deg=tile(edges.tooth_angle_deg), tooth_cycle=np.array(cycle))}
+        return {
+            "wheel": je.sensors.ToothTimes(
+                tooth_time=t.reshape(b, c * e),
+                tooth_index=tile(edges.tooth_index),
+                tooth_angle_deg=tile(edges.tooth_angle_deg),
+                tooth_cycle=np.array(cycle),
+            )
+        }

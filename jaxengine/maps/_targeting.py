@@ -62,7 +62,9 @@ def illinois(f, lo, hi, n_iter: int):
     def body(_, s):
         a, fa, b, fb = s
         denom = fb - fa
-        c = jnp.where(denom != 0, (a * fb - b * fa) / jnp.where(denom != 0, denom, 1.0), 0.5 * (a + b))
+        c = jnp.where(
+            denom != 0, (a * fb - b * fa) / jnp.where(denom != 0, denom, 1.0), 0.5 * (a + b)
+        )
         # Stay inside the bracket (regula falsi can overshoot by rounding in float32).
         c = jnp.clip(c, jnp.minimum(a, b), jnp.maximum(a, b))
         fc = f(c)
@@ -70,7 +72,12 @@ def illinois(f, lo, hi, n_iter: int):
         # Illinois: halve the stale end's value when it is kept, so the bracket shrinks from both sides.
         a2, fa2 = jnp.where(flip, b, a), jnp.where(flip, fb, 0.5 * fa)
         done = fb == 0
-        return (jnp.where(done, a, a2), jnp.where(done, fa, fa2), jnp.where(done, b, c), jnp.where(done, fb, fc))
+        return (
+            jnp.where(done, a, a2),
+            jnp.where(done, fa, fa2),
+            jnp.where(done, b, c),
+            jnp.where(done, fb, fc),
+        )
 
     _, _, b_n, fb_n = jax.lax.fori_loop(0, n_iter, body, (a, fa, b, fb))
     a_closer = jnp.abs(fa) < jnp.abs(fb)
@@ -124,7 +131,9 @@ def solve_target(
     if not isinstance(lo, jax.core.Tracer):
         blo, bhi = OPERATING_POINT_BOUNDS[vary]
         if not blo <= lo < hi <= bhi:
-            raise ValueError(f"bounds=({lo}, {hi}) for {vary} must satisfy {blo} <= low < high <= {bhi}.")
+            raise ValueError(
+                f"bounds=({lo}, {hi}) for {vary} must satisfy {blo} <= low < high <= {bhi}."
+            )
     import jaxengine as je
 
     measure = QUANTITIES[quantity]
@@ -172,7 +181,20 @@ def solve_targets(
     all_ops = jax.tree.map(lambda x: jnp.asarray(x)[rep], ops)
     targets = jnp.tile(jnp.asarray(values, jnp.result_type(float)), n)
     keys = jax.vmap(lambda k: op_key(seed, k))(jnp.arange(n * m, dtype=jnp.uint32))
-    solve = eqx.filter_jit(jax.vmap(lambda o, v, k: solve_target(
-        spec, o, quantity=quantity, value=v, vary=vary, key=k, n_cycles=n_cycles, bounds=bounds,
-        n_iter=n_iter, **options)))
+    solve = eqx.filter_jit(
+        jax.vmap(
+            lambda o, v, k: solve_target(
+                spec,
+                o,
+                quantity=quantity,
+                value=v,
+                vary=vary,
+                key=k,
+                n_cycles=n_cycles,
+                bounds=bounds,
+                n_iter=n_iter,
+                **options,
+            )
+        )
+    )
     return solve(all_ops, targets, keys)
