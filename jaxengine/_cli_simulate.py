@@ -356,8 +356,9 @@ def _solve_targets(spec, ops, target, seed, n_cycles, options):
     bad = np.flatnonzero(~np.asarray(t.bracketed))
     for k in bad[:5]:
         typer.echo(
-            f"warning: target point {k}: {target['quantity']} = {target['values'][k % len(target['values'])]}"
-            f" is out of reach of {target['vary']} in its bounds (closest {float(t.achieved[k]):.3g})",
+            f"warning: target point {k}: {target['quantity']} = "
+            f"{target['values'][k % len(target['values'])]} is out of reach of {target['vary']} "
+            f"in its bounds (closest {float(t.achieved[k]):.3g})",
             err=True,
         )
     return jax_to_numpy(t.op)
@@ -551,9 +552,11 @@ def _info(path: str) -> None:
     n = h["n_ops_total"]
     size = os.path.getsize(path)
     lines = [
-        f"{path}: jaxengine dataset ({h['format']}, format {h['format_version']}, {size / 2**20:.1f} MiB)",
+        f"{path}: jaxengine dataset ({h['format']}, format {h['format_version']}, "
+        f"{size / 2**20:.1f} MiB)",
         f"  written by jaxengine {h['jaxengine_version']} at {h['created_utc']}",
-        f"  engine {h['engine'] or '?'}, {h['n_cycles']} cycles per operating point, seed {h['seed']}",
+        f"  engine {h['engine'] or '?'}, {h['n_cycles']} cycles per operating point, "
+        f"seed {h['seed']}",
         f"  operating points: {n_done} of {n} written"
         + ("" if n_done == n else " (interrupted: finish with --resume)"),
     ]
@@ -615,7 +618,8 @@ def _need(ds, path, *names):
     for name in names:
         if not hasattr(ds.result, name):
             raise CliError(
-                f"{path}: holds no '{name}' (it was written with --fields); plot needs {', '.join(names)}"
+                f"{path}: holds no '{name}' (it was written with --fields); "
+                f"plot needs {', '.join(names)}"
             )
 
 
@@ -645,7 +649,8 @@ def draw(path: str, *, op: int, cycle: int, out: Path) -> None:
     fig = Figure(figsize=(12, 8), layout="constrained")
     ax = fig.subplots(2, 2)
     fig.suptitle(
-        f"{os.path.basename(path)} op {op}: {o['speed_rpm']:.0f} rpm, {o['intake_pressure_bar']:.2f} bar, "
+        f"{os.path.basename(path)} op {op}: {o['speed_rpm']:.0f} rpm, "
+        f"{o['intake_pressure_bar']:.2f} bar, "
         f"spark {o['spark_advance_deg']:.0f}° BTDC, engine {ds.meta.get('engine', '?')}"
     )
     for c in range(n_cyl):

@@ -107,8 +107,8 @@ def load(path: str | os.PathLike, *, ops=None) -> Dataset:
     - `ops`: only these operating points (an int, slice or index array into the run's operating
       points; HDF5 reads just those from disk).
 
-    **Returns:** a [`je.io.Dataset`][]. A run that was interrupted loads with the operating points it
-    finished; `meta["complete"]` is False and `meta["op_index"]` says which they are.
+    **Returns:** a [`je.io.Dataset`][]. A run that was interrupted loads with the operating points
+    it finished; `meta["complete"]` is False and `meta["op_index"]` says which they are.
 
     **Raises:** `je.io.DatasetError`, one line naming the file and what is wrong, for a missing,
     unreadable, truncated or foreign file.

@@ -8,7 +8,8 @@ Layout (format_version 1; README "Datasets and the CLI"):
     /spec                  scalar string: the EngineSpec as TOML
     /ops/<field>           [n_ops]           OperatingPoint fields (units in the names)
     /done                  [n_ops] uint8     1 once that operating point is written and flushed
-    /result/<field>        [n_ops, ...]      SimResult fields, nested Modules as groups (result/wiebe/m)
+    /result/<field>        [n_ops, ...]      SimResult fields, nested Modules as groups
+                                             (result/wiebe/m)
     /sensors/<name>/<field>[n_ops, ...]      sensor outputs (sensors/wheel/tooth_time)
     /<field>                                 soft links to the result fields and sensor outputs, so
                                              f["pressure"], f["tooth_time"] work by name
@@ -93,7 +94,7 @@ def create(
             f.create_dataset(p, shape=(n_ops, *shape), dtype=dtype, dcpl=_dcpl())
         taken = set(f.keys())
         for p in layout:
-            # Sensor outputs by their field name; result fields (and nested groups: wiebe) by theirs.
+            # Sensor outputs by their field name; result fields (nested groups: wiebe) by theirs.
             target = p if p.startswith("sensors/") else "/".join(p.split("/")[:2])
             name = target.split("/")[-1]
             if name not in taken:
@@ -111,7 +112,7 @@ def _index(indices: np.ndarray):
 def write_batch(
     path: str, indices, arrays: dict[str, np.ndarray], *, file: h5py.File | None = None
 ):
-    """Write operating points `indices` (increasing) of every array, then mark them done and flush."""
+    """Write operating points `indices` (increasing) of every array, then mark them done, flush."""
     indices = np.asarray(indices)
     f = file if file is not None else h5py.File(path, "r+")
     try:
@@ -214,13 +215,15 @@ def read(
                     want = np.atleast_1d(np.arange(h["n_ops_total"])[ops])
                 except IndexError:
                     raise DatasetError(
-                        f"{path}: has no operating point {ops!r}; it holds 0..{h['n_ops_total'] - 1}"
+                        f"{path}: has no operating point {ops!r}; "
+                        f"it holds 0..{h['n_ops_total'] - 1}"
                     ) from None
                 missing = np.setdiff1d(want, present)
                 if missing.size:
                     raise DatasetError(
                         f"{path}: operating point {int(missing[0])} is not in the file "
-                        f"({present.size} of {h['n_ops_total']} written); pick one of 0..{h['n_ops_total'] - 1}"
+                        f"({present.size} of {h['n_ops_total']} written); "
+                        f"pick one of 0..{h['n_ops_total'] - 1}"
                         " that is done, or finish the run with --resume"
                     )
                 present = np.unique(want)

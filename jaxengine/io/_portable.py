@@ -37,7 +37,7 @@ def pack(
 
 
 def unpack(path: str, text: str, kind: str) -> dict[str, Any]:
-    """The header dict `_hdf5.header` gives, from `pack`'s JSON (raises `DatasetError` if foreign)."""
+    """`_hdf5.header`'s dict from `pack`'s JSON (raises `DatasetError` if foreign)."""
     try:
         h = json.loads(text)
     except (TypeError, ValueError):

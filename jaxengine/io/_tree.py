@@ -31,8 +31,9 @@ def flatten(
 
     `keep` (a set of top-level field names) leaves the other fields out.
 
-    **Returns:** `(arrays, classes, statics)`: `arrays` maps `"wiebe/start_deg"`-style paths to numpy
-    arrays; `classes` maps each node's path (`""` for the root) to `"module:qualname"`; `statics` maps
+    **Returns:** `(arrays, classes, statics)`: `arrays` maps `"wiebe/start_deg"`-style paths to
+    numpy arrays; `classes` maps each node's path (`""` for the root) to `"module:qualname"`;
+    `statics` maps
     the paths of plain Python fields (structural ints, strings) to their values.
     """
     arrays: dict[str, np.ndarray] = {}
@@ -66,7 +67,7 @@ def flatten(
 
 
 class Record:
-    """Stand-in for a class that cannot be imported here: fields as attributes, `fields()` lists them."""
+    """Stand-in for a class not importable here: fields as attributes, `fields()` lists them."""
 
     def __init__(self, class_name: str, **fields: Any):
         self._class_name = class_name

@@ -29,7 +29,7 @@ def spec_text(spec: Any) -> str:
 def flatten_outputs(
     result: Any, sensors: dict[str, Any] | None, fields: Sequence[str] | None = None
 ):
-    """`(arrays, classes, statics)` of a result and its sensor outputs, paths under `result/`, `sensors/`.
+    """`(arrays, classes, statics)` of a result and its sensor outputs (`result/`, `sensors/`).
 
     `fields` keeps only those top-level result fields (all sensor outputs are kept).
     """
@@ -60,7 +60,7 @@ class DatasetWriter:
     """Writes a run of `n_ops` operating points batch by batch into an HDF5 dataset.
 
     The file appears (atomically, by rename) with the first batch; each later batch is written and
-    flushed before `write` returns, so a killed run keeps every finished batch, and a new writer with
+    flushed before `write` returns, so a killed run keeps every finished batch; a new writer with
     `resume=True` continues it: `pending()` lists what is left.
 
     **Arguments:**
@@ -74,7 +74,8 @@ class DatasetWriter:
     !!! example
         ```python
         w = je.io.DatasetWriter("run.h5", spec=spec, ops=ops, header={"seed": 0, "n_cycles": 20})
-        for idx, res, sens in je.maps.iterate_batches(spec, ops, n_cycles=20, seed=0, indices=w.pending()):
+        todo = w.pending()
+        for idx, res, sens in je.maps.iterate_batches(spec, ops, n_cycles=20, seed=0, indices=todo):
             w.write(idx, res, sens)
         ```
     """
@@ -106,7 +107,8 @@ class DatasetWriter:
                 os.remove(self.path)
             else:
                 raise DatasetError(
-                    f"{self.path}: already exists; pass --overwrite to replace it or --resume to finish it"
+                    f"{self.path}: already exists; pass --overwrite to replace it "
+                    "or --resume to finish it"
                 )
         elif resume and os.path.exists(self.path + ".tmp"):
             os.remove(
@@ -125,7 +127,8 @@ class DatasetWriter:
         for k in theirs:
             if theirs[k] != ours[k]:
                 raise DatasetError(
-                    f"{self.path}: cannot resume, it was made with {k}={theirs[k]} but this run has "
+                    f"{self.path}: cannot resume, it was made with {k}={theirs[k]} "
+                    "but this run has "
                     f"{k}={ours[k]}; rerun with the same settings or pass --overwrite"
                 )
         if h["spec_toml"] != self.spec_toml:
@@ -135,7 +138,8 @@ class DatasetWriter:
         for k, v in self.ops.items():
             if k not in ops or ops[k].shape != v.shape or not np.array_equal(ops[k], v):
                 raise DatasetError(
-                    f"{self.path}: cannot resume, its operating points differ ({k}); rerun the same map "
+                    f"{self.path}: cannot resume, its operating points differ ({k}); "
+                    "rerun the same map "
                     "or pass --overwrite"
                 )
         self.done = h["done"]

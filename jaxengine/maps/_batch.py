@@ -1,4 +1,4 @@
-"""Run an operating map in batches: vmap over operating points, sharded over devices where several exist.
+"""Run an operating map in batches: vmap over operating points, sharded where there are devices.
 
 Every operating point's key is `jax.random.fold_in(jax.random.key(seed), index)` (its index in the
 whole map), and its sensors' key is that key folded with `SENSOR_STREAM`, so the draws, and hence
@@ -19,7 +19,8 @@ from ._design import index as _take, n_points
 
 
 SENSOR_STREAM = 0x53454E53  # "SENS": the sensors' key stream, apart from the simulator's
-LANES = 64  # the compiled vmap width: wide enough to vectorise well, fixed so results never depend on it
+# The compiled vmap width: wide enough to vectorise well, fixed so results never depend on it.
+LANES = 64
 Sensors = Callable[[Any, jax.Array], dict[str, Any]]
 
 
@@ -171,7 +172,8 @@ def iterate_batches(
 
     !!! example
         ```python
-        for idx, res, sens in je.maps.iterate_batches(spec, ops, n_cycles=20, seed=0, batch_size=16):
+        for idx, res, sens in je.maps.iterate_batches(spec, ops, n_cycles=20, seed=0,
+                                                      batch_size=16):
             print(idx, res.imep_pa.mean())
         ```
     """
@@ -212,7 +214,8 @@ def run(
 
     !!! example
         ```python
-        res, sens = je.maps.run(spec, je.maps.grid(speed_rpm=[1000, 2000, 4000]), n_cycles=10, seed=0)
+        ops = je.maps.grid(speed_rpm=[1000, 2000, 4000])
+        res, sens = je.maps.run(spec, ops, n_cycles=10, seed=0)
         ```
     """
     parts = [

@@ -45,8 +45,8 @@ def _base_values(base: OperatingPoint | None) -> dict[str, float]:
 def grid(base: OperatingPoint | None = None, **axes: Sequence[float]) -> OperatingPoint:
     """The full-factorial grid over the given fields, the others from `base` (or the defaults).
 
-    The first axis varies slowest (as `itertools.product`); the result is an `OperatingPoint` batch of
-    `prod(len(axis))` points.
+    The first axis varies slowest (as `itertools.product`); the result is an `OperatingPoint`
+    batch of `prod(len(axis))` points.
 
     **Raises:** `ValueError` naming an unknown field or an out-of-range value.
 
@@ -75,8 +75,8 @@ def latin_hypercube(
     """`n` operating points on a Latin hypercube over the given `(low, high)` ranges.
 
     Each range is cut into `n` equal strata and each stratum holds exactly one point (a uniform draw
-    inside it), with the strata of different fields paired at random. `vis` given a range takes 0 or 1
-    (its stratum's lower or upper half). Fields not given come from `base` (or the defaults).
+    inside it), with the strata of different fields paired at random. `vis` given a range takes
+    0 or 1 (its stratum's lower or upper half). Fields not given come from `base` (or the defaults).
 
     !!! example
         ```python

@@ -1,4 +1,4 @@
-"""Targeting: solve fuel mass, intake pressure or spark advance so a run reaches a BMEP, IMEP or MFB50."""
+"""Targeting: solve fuel mass, intake pressure or spark advance for a BMEP, IMEP or MFB50."""
 
 from collections.abc import Sequence
 
@@ -52,8 +52,8 @@ class Target(eqx.Module):
 def illinois(f, lo, hi, n_iter: int):
     """Root of `f` on `[lo, hi]` by `n_iter` steps of Illinois regula falsi (jit, vmap).
 
-    **Returns:** `(x, f(x), bracketed)`; where `f(lo)` and `f(hi)` have the same sign, `x` is the end
-    with the smaller `|f|` and `bracketed` is False.
+    **Returns:** `(x, f(x), bracketed)`; where `f(lo)` and `f(hi)` have the same sign, `x` is the
+    end with the smaller `|f|` and `bracketed` is False.
     """
     a, b = lo, hi
     fa, fb = f(a), f(b)
@@ -69,7 +69,7 @@ def illinois(f, lo, hi, n_iter: int):
         c = jnp.clip(c, jnp.minimum(a, b), jnp.maximum(a, b))
         fc = f(c)
         flip = fc * fb < 0
-        # Illinois: halve the stale end's value when it is kept, so the bracket shrinks from both sides.
+        # Illinois: halve the kept stale end's value, so the bracket shrinks from both sides.
         a2, fa2 = jnp.where(flip, b, a), jnp.where(flip, fb, 0.5 * fa)
         done = fb == 0
         return (
