@@ -75,7 +75,7 @@ def _one(p, v, theta, p_int, *, peg, peg_window, n_peg, region, compression, spa
         n_expansion=rw.n_expansion, pegging_offset_pa=off, misfire=rw.misfire)
 
 
-ITERATIONS = 2
+ITERATIONS = 3
 
 
 @functools.partial(jax.jit, static_argnames=("peg", "peg_window", "region", "compression",
