@@ -1,5 +1,6 @@
 """R&W MFB50 against the simulator's true Wiebe MFB50 over a dmb-i4 speed x load map, and how it
-degrades with transducer noise, offset and thermal-shock drift (jaxengine.sensors.PressureTransducer).
+degrades with transducer noise, offset and thermal-shock drift
+(jaxengine.sensors.PressureTransducer).
 
 Prints tables and writes benchmarks/results/analysis_bias_map.json.
 Run: python benchmarks/analysis_bias_map.py
@@ -76,8 +77,10 @@ def main():
                    heat_release_mfb50_scatter_deg=float(np.std(ehr)) if e.size > 1 else None)
         rows.append(row)
         print(f"{sp[i]:6.0f} {ld[i]:6.2f} {row['spark_advance_deg']:5.1f} {imep[i]:9.2f} "
-              f"{row['bias_deg']:9.3f} {row['scatter_deg']:8.3f} {row['missed_or_false_misfires']:8d} "
-              f"{row['heat_release_mfb50_bias_deg']:8.3f} {row['heat_release_mfb50_scatter_deg']:8.3f}")
+              f"{row['bias_deg']:9.3f} {row['scatter_deg']:8.3f} "
+              f"{row['missed_or_false_misfires']:8d} "
+              f"{row['heat_release_mfb50_bias_deg']:8.3f} "
+              f"{row['heat_release_mfb50_scatter_deg']:8.3f}")
     loaded = [r for r in rows if r["imep_bar"] >= 3.0 and r["bias_deg"] is not None]
     worst_bias = max(abs(r["bias_deg"]) for r in loaded)
     worst_scatter = max(r["scatter_deg"] for r in loaded)

@@ -85,7 +85,8 @@ def main():
                first_call_s=t_first, run_s=t_run, runs_s=runs,
                run_s_jax_input=min(runs_dev), runs_s_jax_input=runs_dev,
                cycles_per_s=N_CYCLES / t_run, numpy_loop_baseline_s_extrapolated=t_np,
-               load_average_1_5_15=os.getloadavg(), target_s=5.0, mfb50_nan=int(np.isnan(np.asarray(f.mfb50_deg)).sum()))
+               load_average_1_5_15=os.getloadavg(), target_s=5.0,
+               mfb50_nan=int(np.isnan(np.asarray(f.mfb50_deg)).sum()))
     print(f"device {jax.devices()[0]} ({os.cpu_count()} cores), jax {jax.__version__}, float32, "
           f"load average {os.getloadavg()}")
     print(f"compile (64 cycles): {t_compile_small:.2f} s; first call 100k: {t_first:.2f} s")

@@ -109,7 +109,8 @@ def test_pegging_intake_and_polytropic_per_cycle_drift(adiabatic):
     off, n = je.analysis.pegging_offset(p - drift[:, None], v, TH)
     np.testing.assert_allclose(np.asarray(off), drift, atol=50.0)
     np.testing.assert_allclose(np.asarray(n), 1.35, atol=2e-3)
-    rw = je.analysis.rassweiler_whitrow(je.analysis.peg_polytropic(p - drift[:, None], v, TH), v, TH)
+    pegged = je.analysis.peg_polytropic(p - drift[:, None], v, TH)
+    rw = je.analysis.rassweiler_whitrow(pegged, v, TH)
     np.testing.assert_allclose(np.asarray(rw.mfb50_deg), adiabatic[2], atol=0.05)
 
 

@@ -5,37 +5,37 @@ Every function takes arrays [..., n_samples] of pressure (Pa) with their crank a
 leading axes. Bad input raises a ValueError naming the problem before anything compiles.
 """
 
-from ._imep import imep as imep, imep_parts as imep_parts, ImepParts as ImepParts
+from ._averaging import casma as casma, moving_average as moving_average
+from ._features import (
+    cov_imep as cov_imep,
+    max_pressure_rise_rate as max_pressure_rise_rate,
+    peak_pressure as peak_pressure,
+)
+from ._heat_release import (
+    HeatRelease as HeatRelease,
+    HeatReleaseMfb as HeatReleaseMfb,
+    heat_release as heat_release,
+    mfb_from_heat_release as mfb_from_heat_release,
+)
+from ._imep import ImepParts as ImepParts, imep as imep, imep_parts as imep_parts
+from ._knock import Knock as Knock, knock as knock
 from ._pegging import (
     peg_intake as peg_intake,
     peg_polytropic as peg_polytropic,
     pegging_offset as pegging_offset,
 )
+from ._pipeline import CycleFeatures as CycleFeatures, cycle_features as cycle_features
 from ._rassweiler_whitrow import (
-    rassweiler_whitrow as rassweiler_whitrow,
     RassweilerWhitrow as RassweilerWhitrow,
+    rassweiler_whitrow as rassweiler_whitrow,
 )
+from ._readers import read_hdf5 as read_hdf5, read_text_trace as read_text_trace
+from ._report import analyze_record as analyze_record
 from ._synthetic import (
     gamma_of_temperature as gamma_of_temperature,
     synthetic_cycle as synthetic_cycle,
     wiebe_mfb as wiebe_mfb,
     wiebe_mfb_at as wiebe_mfb_at,
 )
-from ._features import (
-    cov_imep as cov_imep,
-    max_pressure_rise_rate as max_pressure_rise_rate,
-    peak_pressure as peak_pressure,
-)
-from ._tdc import tdc_estimate as tdc_estimate, tdc_offset as tdc_offset, TdcEstimate as TdcEstimate
-from ._heat_release import (
-    heat_release as heat_release,
-    HeatRelease as HeatRelease,
-    HeatReleaseMfb as HeatReleaseMfb,
-    mfb_from_heat_release as mfb_from_heat_release,
-)
-from ._wiebe_fit import wiebe_from_mfb as wiebe_from_mfb, WiebeFit as WiebeFit
-from ._averaging import casma as casma, moving_average as moving_average
-from ._knock import knock as knock, Knock as Knock
-from ._pipeline import cycle_features as cycle_features, CycleFeatures as CycleFeatures
-from ._readers import read_hdf5 as read_hdf5, read_text_trace as read_text_trace
-from ._report import analyze_record as analyze_record
+from ._tdc import TdcEstimate as TdcEstimate, tdc_estimate as tdc_estimate, tdc_offset as tdc_offset
+from ._wiebe_fit import WiebeFit as WiebeFit, wiebe_from_mfb as wiebe_from_mfb

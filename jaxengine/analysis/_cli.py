@@ -3,7 +3,6 @@
 import csv as _csv
 import sys
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -52,23 +51,23 @@ def _load(path, bore_mm, stroke_mm, conrod_mm, cr, pin_offset_mm, pressure_unit,
 def analyze(
     path: Path = typer.Argument(..., help="A jaxengine HDF5 dataset (run.h5) or a text/CSV "
                                 "trace: angle column then one column per cycle of pressure."),
-    csv: Optional[Path] = typer.Option(None, "--csv", help="Write per-cycle features here."),
-    plot: Optional[Path] = typer.Option(None, "--plot", help="Write a PNG of p, MFB, log p-log V."),
-    json_path: Optional[Path] = typer.Option(None, "--json", help="Write the summary as JSON."),
-    bore_mm: Optional[float] = typer.Option(None, "--bore-mm", help="Bore (mm), text traces."),
-    stroke_mm: Optional[float] = typer.Option(None, "--stroke-mm", help="Stroke (mm)."),
-    conrod_mm: Optional[float] = typer.Option(None, "--conrod-mm", help="Conrod length (mm)."),
-    cr: Optional[float] = typer.Option(None, "--cr", help="Compression ratio (-)."),
+    csv: Path | None = typer.Option(None, "--csv", help="Write per-cycle features here."),
+    plot: Path | None = typer.Option(None, "--plot", help="Write a PNG of p, MFB, log p-log V."),
+    json_path: Path | None = typer.Option(None, "--json", help="Write the summary as JSON."),
+    bore_mm: float | None = typer.Option(None, "--bore-mm", help="Bore (mm), text traces."),
+    stroke_mm: float | None = typer.Option(None, "--stroke-mm", help="Stroke (mm)."),
+    conrod_mm: float | None = typer.Option(None, "--conrod-mm", help="Conrod length (mm)."),
+    cr: float | None = typer.Option(None, "--cr", help="Compression ratio (-)."),
     pin_offset_mm: float = typer.Option(0.0, "--pin-offset-mm", help="Piston-pin offset (mm)."),
     pressure_unit: str = typer.Option("auto", "--pressure-unit",
                                       help="bar | Pa | kPa | MPa | auto (from the magnitude)."),
     tdc_at: float = typer.Option(0.0, "--tdc-at", help="Angle (deg) of firing TDC in the file's "
                                  "angle axis, e.g. 360 for a 0..720 record."),
-    columns: Optional[str] = typer.Option(None, "--columns", help="Comma-separated 1-based "
+    columns: str | None = typer.Option(None, "--columns", help="Comma-separated 1-based "
                                           "pressure columns (default: all but angle and time)."),
     peg: str = typer.Option("none", "--peg", help="none (absolute trace) | polytropic | intake."),
-    intake_pressure: Optional[float] = typer.Option(None, "--intake-pressure",
-                                                    help="Intake pressure (bar abs) for --peg intake."),
+    intake_pressure: float | None = typer.Option(
+        None, "--intake-pressure", help="Intake pressure (bar abs), for --peg intake."),
     correct_tdc: bool = typer.Option(False, "--correct-tdc", help="Shift the angles by the "
                                      "estimated thermodynamic TDC offset before the analysis."),
     smooth: float = typer.Option(0.0, "--smooth", help="CASMA width (deg) applied before the "

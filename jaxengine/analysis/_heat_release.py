@@ -43,7 +43,8 @@ def _heat_release(p, v, theta, bore, stroke, speed_rpm, mass, t_ref, t_wall, c1,
     dv = jnp.gradient(v, theta, axis=-1)
     net = g / (g - 1) * p * dv + v * dp / (g - 1)
     # Woschni (1967): h = 3.26 B^-0.2 p[kPa]^0.8 T^-0.55 w^0.8 with
-    # w = C1 S_p + C2 V_d T_r / (p_r V_r) (p - p_motored), p_motored polytropic from the region start.
+    # w = C1 S_p + C2 V_d T_r / (p_r V_r) (p - p_motored), p_motored polytropic from the region
+    # start.
     area_p = jnp.pi * bore**2 / 4
     vc = jnp.min(v, axis=-1, keepdims=True)
     vd = jnp.max(v, axis=-1, keepdims=True) - vc

@@ -37,9 +37,9 @@ def _knock(p, step_deg, i0, i1, band_bins):
 def knock(pressure_pa, crank_angle_deg, *, speed_rpm, band_hz=(5e3, 20e3),
           window_deg=(0.0, 60.0)) -> Knock:
     """Knock indicator of each cycle: MAPO and IPO of the pressure band-passed to `band_hz` (an
-    FFT brick-wall filter of the record, read on `window_deg`, deg after firing TDC). The sampling rate follows from
-    the crank-angle step and `speed_rpm` (rev/min, a number: one speed per call); the band is cut
-    at the Nyquist frequency and must keep at least one bin.
+    FFT brick-wall filter of the record, read on `window_deg`, deg after firing TDC). The
+    sampling rate follows from the crank-angle step and `speed_rpm` (rev/min, a number: one speed
+    per call); the band is cut at the Nyquist frequency and must keep at least one bin.
 
     !!! example
         ```python

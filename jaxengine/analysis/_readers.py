@@ -18,7 +18,8 @@ class TextTrace:
     unit, the 1-based file `columns` used for pressure, and `notes` on what was skipped."""
 
     def __init__(self, angle_deg, pressure, columns, notes):
-        self.angle_deg, self.pressure, self.columns, self.notes = angle_deg, pressure, columns, notes
+        self.angle_deg, self.pressure = angle_deg, pressure
+        self.columns, self.notes = columns, notes
 
 
 def read_text_trace(path, *, angle_column=1, pressure_columns=None) -> TextTrace:

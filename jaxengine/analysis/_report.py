@@ -1,4 +1,4 @@
-"""Per-operating-point summary and consistency diagnostics of a pressure record (CLI, benchmarks)."""
+"""Per-operating-point summary and consistency checks of a pressure record (CLI, benchmarks)."""
 
 import numpy as np
 
@@ -71,7 +71,8 @@ def analyze_record(pressure, volume, theta, *, full_cycle=True, peg=None,
         fired = np.where(mis, np.nan, 1.0)
         summary.append(dict(
             op=o, cycles=n_cycles, cylinders=n_cyl, misfires=int(mis.sum()),
-            imep_bar=float(imep.mean() / 1e5), gross_imep_bar=float(f["gross_imep_pa"].mean() / 1e5),
+            imep_bar=float(imep.mean() / 1e5),
+            gross_imep_bar=float(f["gross_imep_pa"].mean() / 1e5),
             pmep_bar=float(f["pmep_pa"].mean() / 1e5), cov_imep_pct=cov,
             pmax_bar=float(f["pmax_pa"].mean() / 1e5), pmax_deg=float(f["pmax_deg"].mean()),
             max_rise_rate_bar_per_deg=float(f["max_rise_rate_pa_per_deg"].mean() / 1e5),
