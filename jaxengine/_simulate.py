@@ -8,6 +8,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jax.random as jr
+import numpy as np
 
 from . import _thermo as thermo, kinematics
 from ._check import check_options, check_spec
@@ -65,6 +66,7 @@ def simulate(
     solver=None,
     wiebe: Wiebe | None = None,
     misfire=None,
+    schedule: OperatingPoint | None = None,
     throw: bool = False,
 ) -> SimResult:
     """Simulate `n_cycles` recorded engine cycles at one operating point.
@@ -83,6 +85,9 @@ def simulate(
     - `wiebe`: explicit combustion laws, a `Wiebe` with fields broadcastable to
       [n_cycles, n_cyl]; replaces the correlations and cycle-to-cycle variation (heat released
       = `energy_j` * dx_b). `misfire`: [n_cycles, n_cyl] burn limits (1 normal, 0 misfire).
+    - `schedule`: a transient, an `OperatingPoint` with a leading [n_cycles] axis: recorded
+      cycle k runs at `schedule[k]` (speed set-point, manifolds, timing, mixture), continuing
+      from the state of cycle k-1; `op` is the warm-up point (usually `schedule[0]`).
     - `throw`: raise if the result code is not 0 (under vmap: if any element failed).
 
     **Returns:** a `SimResult` (fields in DESIGN.md's public API).
@@ -101,6 +106,12 @@ def simulate(
     """
     check_spec(spec)
     check_operating_point(op)
+    if schedule is not None:
+        check_operating_point(schedule)
+        lead = {np.shape(getattr(schedule, f))[:1] for f in ("speed_rpm", "afr")}
+        if lead != {(int(n_cycles),)}:
+            raise ValueError(f"schedule must have a leading axis of n_cycles={n_cycles} on every "
+                             f"field, got {sorted(lead)}; build it with je.maps.ramp / hold.")
     check_options(spec, n_cycles=n_cycles, warmup_cycles=warmup_cycles, step_deg=step_deg,
                   output_step_deg=output_step_deg, speed_mode=speed_mode)
     if speed_mode is None:
@@ -131,7 +142,7 @@ def simulate(
     if misfire is not None:
         misfire = jnp.broadcast_to(jnp.asarray(misfire, float),
                                    (static.n_cycles, spec.n_cylinders))
-    return _simulate(spec, op, key, wiebe, misfire, solver, static)
+    return _simulate(spec, op, key, wiebe, misfire, schedule, solver, static)
 
 
 def _conditions(spec, op) -> Conditions:
@@ -215,7 +226,7 @@ def _records(y: EngineState):
 
 
 @eqx.filter_jit
-def _simulate(spec, op, key, wiebe_override, misfire_pattern, solver, static: _Static):
+def _simulate(spec, op, key, wiebe_override, misfire_pattern, schedule, solver, static: _Static):
     n_cyl = spec.n_cylinders
     flags = static.flags
     n_steps = int(round(720.0 / static.step_deg))
@@ -230,7 +241,7 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, solver, static: _S
     ang_first = jax.tree_util.tree_map(lambda t: t[0], table)
     volume_out = ang_start.volume[:, 0]  # [n_out, n_cyl] on cylinder 1's axis
     dvolume_out = ang_start.dvolume[:, 0]
-    cond = _conditions(spec, op)
+    cond = cond_warm = _conditions(spec, op)
     ref = spec.crank.load_mass
     inertia_total = jnp.sum(mean_inertia(spec)) + spec.dynamometer.inertia
     big_inertia = 1e6 * inertia_total
@@ -241,7 +252,7 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, solver, static: _S
     capture = jnp.round(jnp.mod(g.firing_angles_deg - 90.0 + 360.0, 720.0)
                         / static.output_step_deg).astype(jnp.int32)
 
-    def integrate_cycle(y, cyc):
+    def integrate_cycle(y, cyc, cond):
         if isinstance(solver, DiffraxReference):
             term = dfx.ODETerm(lambda t, yy, args: vector_field(
                 spec, flags, cond, cyc, angle_terms(spec, t / DEG), yy))
@@ -267,13 +278,17 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, solver, static: _S
 
     def cycle(carry, x):
         y, w_prev, load_torque, feedforward, friction_torque, residual, result = carry
-        cycle_keys, perturbed, dyno_inertia, override, pattern = x
+        cycle_keys, perturbed, dyno_inertia, override, pattern, op_k = x
+        if op_k is None:
+            op_k, cond = op, cond_warm
+        else:
+            cond = _conditions(spec, op_k)
         fresh_energy = jnp.ones((n_cyl,))
-        w_nom = _per_cylinder(nominal_wiebe(spec, op, residual, fresh_energy), n_cyl)
+        w_nom = _per_cylinder(nominal_wiebe(spec, op_k, residual, fresh_energy), n_cyl)
         if override is not None:
             w_cur = override
         else:
-            w_rand = jax.vmap(lambda w, k: perturb(w, spec, op.misfire_rate, k))(w_nom,
+            w_rand = jax.vmap(lambda w, k: perturb(w, spec, op_k.misfire_rate, k))(w_nom,
                                                                                  cycle_keys)
             w_cur = jax.tree_util.tree_map(lambda a, b: jnp.where(perturbed, a, b), w_rand,
                                            w_nom)
@@ -289,7 +304,7 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, solver, static: _S
         cyc = CycleInputs(w_prev, w_cur, end_prev, end_cur, friction_torque, load_torque,
                           dyno_inertia)
         y0 = _reset_integrals(y)
-        y1, recs = integrate_cycle(y0, cyc)
+        y1, recs = integrate_cycle(y0, cyc, cond)
         mass, temp, bfrac, twist, omega, time = recs
         # --- per-cycle bookkeeping --------------------------------------------------------
         r_gas = thermo.gas_constant(spec.gas, bfrac)
@@ -341,7 +356,7 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, solver, static: _S
             gas_work_abs=y1.crank.gas_work_abs,
         )
         new_carry = (y1, w_cur, load_new, feedforward_new, friction_new, residual_new, result)
-        return new_carry, (recs, w_cur, load_torque, duration, energy)
+        return new_carry, (recs, w_cur, load_torque, duration, energy, cond.fresh_heat)
 
     # --- draws: one key per (own cycle, cylinder), from (key, cycle index) -----------------
     n_rec = static.n_cycles + 1  # one extra cycle completes the later cylinders' own windows
@@ -369,7 +384,7 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, solver, static: _S
                           rotor)
     x_warm = (keys_warm, jnp.zeros((static.warmup_cycles,), bool), warm_dyno,
               stack_override(wiebe_override, static.warmup_cycles, -static.warmup_cycles),
-              None if misfire_pattern is None else jnp.ones((static.warmup_cycles, n_cyl)))
+              None if misfire_pattern is None else jnp.ones((static.warmup_cycles, n_cyl)), None)
     # Reverse mode keeps one cycle's states at a time: each cycle is recomputed on the way
     # back (jax.checkpoint), so memory grows with the cycle count, not the step count.
     cycle = jax.checkpoint(cycle)
@@ -379,10 +394,13 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, solver, static: _S
         pattern_rec = misfire_pattern[jnp.clip(jnp.arange(n_rec), 0, static.n_cycles - 1)]
     x_rec = (keys_rec, jnp.ones((n_rec,), bool),
              jnp.full((n_rec,), rotor),
-             stack_override(wiebe_override, n_rec, 0), pattern_rec)
-    carry, (recs, w_all, loads, durations, energy) = jax.lax.scan(cycle, carry, x_rec)
+             stack_override(wiebe_override, n_rec, 0), pattern_rec,
+             None if schedule is None else jax.tree_util.tree_map(
+                 lambda t: t[jnp.clip(jnp.arange(n_rec), 0, static.n_cycles - 1)], schedule))
+    carry, (recs, w_all, loads, durations, energy, fresh_heat) = jax.lax.scan(cycle, carry, x_rec)
     result = carry[-1]
-    return _assemble(spec, static, cond, recs, w_all, loads, durations, energy, result,
+    return _assemble(spec, static, fresh_heat[:static.n_cycles, None], recs, w_all, loads,
+                     durations, energy, result,
                      volume_out, dvolume_out, n_out)
 
 
@@ -427,7 +445,7 @@ def _peak(signal, theta):
     return y1 - 0.25 * (y0 - y2) * delta, theta[i] + delta * step
 
 
-def _assemble(spec, static, cond, recs, w_all, loads, durations, energy, result, volume_out,
+def _assemble(spec, static, fresh_heat, recs, w_all, loads, durations, energy, result, volume_out,
               dvolume_out, n_out):
     mass, temp, bfrac, twist, omega, time = recs  # [n_rec, n_out, ...]
     n = static.n_cycles
@@ -451,7 +469,7 @@ def _assemble(spec, static, cond, recs, w_all, loads, durations, energy, result,
     trapped = mass_o[:, :, i90]
     residual = f_o[:, :, i90]
     if spec.combustion.kind == "si" and not static.flags.explicit_energy:
-        energy_j = wiebe.energy_j * cond.fresh_heat * trapped * (1 - residual)
+        energy_j = wiebe.energy_j * fresh_heat * trapped * (1 - residual)
         wiebe = eqx.tree_at(lambda t: t.energy_j, wiebe, energy_j)
     if not static.flags.combustion:
         wiebe = eqx.tree_at(lambda t: t.burn_limit, wiebe, jnp.zeros_like(wiebe.burn_limit))

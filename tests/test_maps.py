@@ -247,6 +247,6 @@ def test_targeting_float32():
         b = je.OperatingPoint(speed_rpm=2000.0, intake_pressure_bar=0.9)
         res, _ = maps.simulate_schedule(spec, maps.schedule(maps.hold(a, 2), maps.ramp(a, b, 4)),
                                         key=jax.random.key(0), step_deg=1.0, output_step_deg=2.0, warmup_cycles=1)
-        imep = np.asarray(res.imep_pa)[:, 0, 0]
+        imep = np.asarray(res.imep_pa)[:, 0]
         assert imep.shape == (6,) and np.all(np.diff(imep[2:]) > 0), imep
         """)

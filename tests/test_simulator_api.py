@@ -193,3 +193,17 @@ def test_misfire_pattern_and_spark_sweep():
                        key=KEY, step_deg=1.0)
     shift = float(jnp.nanmean(res.mfb50_deg[:, 0]) - jnp.nanmean(late.mfb50_deg[:, 0]))
     assert 5.0 < shift < 12.0, shift
+
+
+def test_schedule_is_a_transient_that_carries_state():
+    n = 6
+    sched = je.OperatingPoint(speed_rpm=jnp.linspace(1500.0, 2500.0, n),
+                              intake_pressure_bar=jnp.full((n,), 0.7))
+    first = jax.tree_util.tree_map(lambda x: x[0], sched)
+    res = je.simulate(SPEC, first, n_cycles=n, key=KEY, step_deg=1.0, schedule=sched)
+    assert int(res.result) == 0
+    speed = np.asarray(res.mean_speed_rpm)
+    assert np.all(np.diff(speed[1:]) > 0)  # follows the ramp
+    assert speed[-1] < 2500.0  # with the dynamometer's lag: state is carried, not reset
+    with pytest.raises(ValueError, match="schedule"):
+        je.simulate(SPEC, first, n_cycles=n + 1, key=KEY, schedule=sched)

@@ -47,23 +47,31 @@ def schedule(*parts: OperatingPoint) -> OperatingPoint:
 def simulate_schedule(
     spec, sched: OperatingPoint, *, key: jax.Array, warmup_cycles: int = 3, sensors=None, **options
 ):
-    """Simulate a per-cycle schedule: cycle `c` runs at `sched[c]`, keyed `fold_in(key, c)`.
+    """Simulate a transient: recorded cycle `c` runs at `sched[c]`, continuing from cycle c-1.
 
-    `je.simulate` holds one operating point per call, so this is the quasi-steady transient:
-    each cycle starts from its own point's periodic state (after `warmup_cycles`), the way a slow
-    ramp behaves, but without the carried-over crank-speed and manifold dynamics of a fast one.
+    The engine, the crank train and the dynamometer carry their state from cycle to cycle, so a
+    speed ramp lags the set-point by the dynamometer's response and a load step shows the gas
+    exchange settling (`je.simulate(..., schedule=sched)`); the warm-up runs at `sched[0]`.
 
-    **Returns:** `(result, sensor_outputs)` with a leading `[n_cycles]` axis, each cycle's own
-    `[1, ...]` cycle axis squeezed away.
+    **Returns:** `(result, sensor_outputs)`; the result's cycle axis is the schedule's.
+
+    !!! example
+        ```python
+        import jax, jaxengine as je
+        a = je.OperatingPoint(speed_rpm=1500.0, intake_pressure_bar=0.5)
+        b = je.OperatingPoint(speed_rpm=3000.0, intake_pressure_bar=0.9)
+        res, _ = je.maps.simulate_schedule(je.presets.get("dmb-i4"),
+                                           je.maps.schedule(je.maps.hold(a, 2), je.maps.ramp(a, b, 6)),
+                                           key=jax.random.key(0), step_deg=1.0)
+        ```
     """
     check_operating_point(sched)
     n = n_points(sched)
     import jaxengine as je
 
-    def one(op, k):
-        res = je.simulate(spec, op, n_cycles=1, key=k, warmup_cycles=warmup_cycles, **options)
-        out = sensors(res, jax.random.fold_in(k, SENSOR_STREAM)) if sensors is not None else {}
-        return res, out
-
-    keys = jax.vmap(lambda c: jax.random.fold_in(key, c))(jnp.arange(n, dtype=jnp.uint32))
-    return jax.jit(jax.vmap(one))(jax.tree.map(jnp.atleast_1d, sched), keys)
+    sched = jax.tree.map(jnp.atleast_1d, sched)
+    first = jax.tree.map(lambda x: x[0], sched)
+    res = je.simulate(spec, first, n_cycles=n, key=key, warmup_cycles=warmup_cycles,
+                      schedule=sched, **options)
+    out = sensors(res, jax.random.fold_in(key, SENSOR_STREAM)) if sensors is not None else {}
+    return res, out
