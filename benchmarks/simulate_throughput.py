@@ -40,7 +40,7 @@ def _child(dtype: str, quick: bool) -> dict:
     out = {"dtype": dtype, "jax": jax.__version__, "diffrax": diffrax.__version__,
            "device": str(jax.devices()[0]), "runs": []}
     steps = {600.0: 0.25, 2000.0: 0.5, 6000.0: 0.5}  # the steps the convergence test needs
-    n_cycles = 10
+    n_cycles = 20  # recorded cycles per operating point (paper 002 records 50)
     warmup = 3
     sizes = (1000,) if quick else (1000, 10000)
     for rpm, step in steps.items():
@@ -59,10 +59,10 @@ def _child(dtype: str, quick: bool) -> dict:
                 return res.pressure, res.omega, res.result
 
             # batches larger than 1,000 cycles run in chunks of 1,000 (memory), as a user would
-            chunk = min(n_ops, 100)
+            chunk = min(n_ops, 50)
             t0 = time.perf_counter()
-            jax.block_until_ready(run(ops[:chunk] if False else jax.tree_util.tree_map(
-                lambda x: x[:chunk], ops), keys[:chunk]))
+            jax.block_until_ready(run(jax.tree_util.tree_map(lambda x: x[:chunk], ops),
+                                      keys[:chunk]))
             compile_s = time.perf_counter() - t0
             t0 = time.perf_counter()
             codes = []
@@ -137,8 +137,8 @@ def _child(dtype: str, quick: bool) -> dict:
         res = jax.vmap(lambda o, k: je.simulate(s, o, n_cycles=10, key=k))(ops, keys)
         return jnp.sum(res.imep_pa) / 1e5
 
-    fwd = jax.jit(loss)
-    grad = jax.jit(eqx.filter_grad(loss))
+    fwd = eqx.filter_jit(loss)
+    grad = eqx.filter_jit(eqx.filter_grad(loss))
     t0 = time.perf_counter()
     jax.block_until_ready(fwd(spec))
     jax.block_until_ready(jax.tree_util.tree_leaves(grad(spec)))

@@ -252,6 +252,12 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, schedule, solver, 
     capture = jnp.round(jnp.mod(g.firing_angles_deg - 90.0 + 360.0, 720.0)
                         / static.output_step_deg).astype(jnp.int32)
 
+    # Reverse mode recomputes each step instead of storing its intermediates: the state is all
+    # that is saved per step, which keeps the backward pass memory-bound work small.
+    step = jax.checkpoint(solver.step, static_argnums=(1,),
+                          policy=jax.checkpoint_policies.nothing_saveable) if isinstance(
+        solver, LinearlyImplicitTrapezoid) else None
+
     def integrate_cycle(y, cyc, cond):
         if isinstance(solver, DiffraxReference):
             term = dfx.ODETerm(lambda t, yy, args: vector_field(
@@ -269,7 +275,7 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, schedule, solver, 
             a0, a1 = angs
             rec = _records(yy)
             for s in range(n_sub):
-                yy = solver.step(spec, flags, cond, cyc,
+                yy = step(spec, flags, cond, cyc,
                                  jax.tree_util.tree_map(lambda t: t[s], a0),
                                  jax.tree_util.tree_map(lambda t: t[s], a1), yy, h)
             return yy, rec
