@@ -18,7 +18,8 @@ import jax.numpy as jnp
 import jaxengine as je
 
 
-def main():
+def measure() -> dict:
+    """Time forward and reverse mode on the 100-cycle batch (in the current dtype)."""
     spec = je.presets.get("dmb-i4")
     n_ops = 10
     ops = je.OperatingPoint(speed_rpm=jnp.linspace(1500.0, 4000.0, n_ops),
@@ -47,6 +48,11 @@ def main():
             out[name + "_temp_mb"] = f"unavailable: {err}"
     out["ratio"] = out["gradient_s"] / out["forward_s"]
     out["target_ratio_max"] = 5.0
+    return out
+
+
+def main():
+    out = measure()
     print(json.dumps(out, indent=2))
     path = Path(__file__).resolve().parent / "results" / "gradient_cost.json"
     path.write_text(json.dumps(out, indent=2))

@@ -127,37 +127,10 @@ def _child(dtype: str, quick: bool) -> dict:
                           "cycles_per_s": n_loop * n_cycles / loop_s}
     print("loop", out["python_loop"], flush=True)
 
-    # --- gradient cost: 10 ops x 10 cycles ------------------------------------------------
-    n_ops = 10
-    ops = je.OperatingPoint(speed_rpm=jnp.linspace(1500.0, 4000.0, n_ops),
-                            intake_pressure_bar=jnp.linspace(0.5, 1.0, n_ops))
-    keys = jax.random.split(jax.random.key(1), n_ops)
+    # --- gradient cost: 10 ops x 10 cycles (shared with benchmarks/gradient_cost.py) ------
+    from gradient_cost import measure
 
-    def loss(s):
-        res = jax.vmap(lambda o, k: je.simulate(s, o, n_cycles=10, key=k))(ops, keys)
-        return jnp.sum(res.imep_pa) / 1e5
-
-    fwd = eqx.filter_jit(loss)
-    grad = eqx.filter_jit(eqx.filter_grad(loss))
-    t0 = time.perf_counter()
-    jax.block_until_ready(fwd(spec))
-    jax.block_until_ready(jax.tree_util.tree_leaves(grad(spec)))
-    compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    jax.block_until_ready(fwd(spec))
-    fwd_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    jax.block_until_ready(jax.tree_util.tree_leaves(grad(spec)))
-    grad_s = time.perf_counter() - t0
-    mem = {}
-    for name, fn in (("forward", fwd), ("gradient", grad)):
-        try:
-            ma = fn.lower(spec).compile().memory_analysis()
-            mem[name + "_temp_mb"] = ma.temp_size_in_bytes / 2**20
-        except Exception as err:  # memory analysis is backend-dependent
-            mem[name + "_temp_mb"] = f"unavailable: {err}"
-    out["gradient"] = {"cycles": 100, "forward_s": fwd_s, "gradient_s": grad_s,
-                       "ratio": grad_s / fwd_s, "compile_s": compile_s, **mem}
+    out["gradient"] = measure()
     print("gradient", out["gradient"], flush=True)
     return out
 
