@@ -58,8 +58,8 @@ def _child(dtype: str, quick: bool) -> dict:
                     warmup_cycles=warmup))(ops, keys)
                 return res.pressure, res.omega, res.result
 
-            # batches larger than 1,000 cycles run in chunks of 1,000 (memory), as a user would
-            chunk = min(n_ops, 50)
+            # batches larger than 5,000 cycles run in chunks of 5,000 (memory), as a user would
+            chunk = min(n_ops, 250)
             t0 = time.perf_counter()
             jax.block_until_ready(run(jax.tree_util.tree_map(lambda x: x[:chunk], ops),
                                       keys[:chunk]))
