@@ -93,7 +93,7 @@ def _child(dtype: str, quick: bool) -> dict:
     cyc = dyn.CycleInputs(w, w, jnp.full(4, 130.0), jnp.full(4, 130.0),
                           jnp.full(4, 2.0), res.load_torque[0], spec.dynamometer.inertia)
     y0 = sim._initial_state(spec, op, cond, dyn.angle_terms(spec, -360.0),
-                            sim._Static(1, 1, 0.5, 1.0, dyn.Flags(), False, False, False))
+                            sim._Static(1, 1, 0.5, 1.0, dyn.Flags(), False, False))
     flat0, unravel = jax.flatten_util.ravel_pytree(y0)
 
     @jax.jit

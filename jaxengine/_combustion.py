@@ -85,11 +85,6 @@ def burn_end_deg(w: Wiebe, a):
     return jnp.where(limit < 1, reach, jnp.inf)
 
 
-def wiebe_angle_at(fraction, w: Wiebe, a):
-    """Angle (deg) at which a single Wiebe reaches `fraction` (e.g. 0.5 for MFB50)."""
-    return w.start_deg + w.duration_deg * (-jnp.log1p(-fraction) / a) ** (1 / (w.m + 1))
-
-
 def _laminar_flame_speed_ratio(phi, pressure_bar, temperature_k, residual):
     """Metghalchi & Keck (1982) laminar flame speed of iso-octane, relative units (m/s).
 

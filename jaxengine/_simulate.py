@@ -47,7 +47,6 @@ class _Static(NamedTuple):
     flags: Flags
     prescribed: bool
     throw: bool
-    has_misfire_pattern: bool
 
 
 def simulate(
@@ -133,7 +132,6 @@ def simulate(
         n_cycles=int(n_cycles), warmup_cycles=int(warmup_cycles), step_deg=float(step_deg),
         output_step_deg=float(output_step_deg), flags=flags,
         prescribed=speed_mode == "prescribed", throw=bool(throw),
-        has_misfire_pattern=misfire is not None,
     )
     if wiebe is not None:
         shape = (static.n_cycles, spec.n_cylinders)

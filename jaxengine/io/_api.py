@@ -197,26 +197,8 @@ def save(
         for k in OperatingPoint.__dataclass_fields__
     }
     if kind == "mdf":
-        from . import _mdf
-
-        _mdf.write(
-            path,
-            header=header,
-            ops=ops,
-            arrays=arrays,
-            classes=classes,
-            statics=statics,
-            spec_toml=toml,
-        )
+        from . import _mdf as writer
     else:
-        from . import _mat
-
-        _mat.write(
-            path,
-            header=header,
-            ops=ops,
-            arrays=arrays,
-            classes=classes,
-            statics=statics,
-            spec_toml=toml,
-        )
+        from . import _mat as writer
+    writer.write(path, header=header, ops=ops, arrays=arrays, classes=classes, statics=statics,
+                 spec_toml=toml)
