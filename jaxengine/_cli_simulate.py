@@ -318,11 +318,13 @@ def _simulate(
         )
     except KeyboardInterrupt:
         done = int(writer.done.sum())
-        typer.echo(
-            f"interrupted: {done} of {n_ops} operating points are in {store}; "
-            "rerun the same command with --resume to finish",
-            err=True,
-        )
+        if writer.exists:
+            msg = (f"interrupted: {done} of {n_ops} operating points are in {store}; "
+                   "rerun the same command with --resume to finish")
+        else:  # the file appears with the first finished batch
+            msg = (f"interrupted before the first batch finished: {store} was not written; "
+                   "rerun the command (a smaller --batch-size gives earlier checkpoints)")
+        typer.echo(msg, err=True)
         raise typer.Exit(130) from None
     _print_summary(str(store))
     if plot:
