@@ -6,11 +6,15 @@
 States: 1800 / 2400 / 3000 rpm x BMEP 0, 0.45, 1.83, 3.22 bar (fuel mass solved by
 `je.maps.solve_targets`); 10 s per state at 51.2 kHz; a 60-2 wheel with pitch errors, edge jitter
 and a 1 MHz timer; speed up-sampled to 51.2 kHz and down-sampled by 5. Train on s 1-6 (first 90 %
-learning, last 10 % validation), test on s 6-10. Per state: the delay grid (100..2000 step 100,
-2500..5000 step 500) fitted by exact least squares (deterministic, so one trial per delay: five
-trials would be five identical fits), best on validation, then `fit.train` fine-tuning of that
-model. One all-states model beside. Writes benchmarks/results/tdnn_protocol[_quick].json and the
-PNGs of the Table 5 / Fig. 6 / Fig. 10 / Fig. 11 analogues.
+learning, last 10 % validation), test on s 6-10. Per state: the input conditioning (ours: the
+cycle-synchronous average of the per-tooth speed, `es.cycle_average`, its weight alpha of the
+newest cycle chosen on validation at K = 1000 among ALPHAS; alpha = 1 is the paper's raw
+pipeline), then the delay grid (100..2000 step 100, 2500..5000 step 500) fitted by exact least
+squares (deterministic, so one trial per delay: five trials would be five identical fits), best
+on validation, then `fit.train` fine-tuning of that model; the paper's raw pipeline (alpha = 1)
+at the same K beside. One all-states model beside. Writes
+benchmarks/results/tdnn_protocol[_quick].json and the PNGs of the Table 5 / Fig. 6 / Fig. 10 /
+Fig. 11 analogues.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ SPEEDS = (1800.0, 2400.0, 3000.0)
 BMEPS = (0.0, 0.45, 1.83, 3.22)
 GRID = tuple(range(100, 2001, 100)) + tuple(range(2500, 5001, 500))
 NOISE = {"timer_hz": 1e6, "jitter_s": 0.5e-6, "pitch_error_std_deg": 0.03}
+ALPHAS = (1.0, 1.0 / 16, 1.0 / 64, 0.0)  # weight of the newest cycle in the speed average
 
 
 def simulate_states(spec, speeds, bmeps, seconds, key):
@@ -68,12 +73,14 @@ def simulate_states(spec, speeds, bmeps, seconds, key):
     return target, res, t_target, time.perf_counter() - t0 - t_target
 
 
-def state_record(res_i, wheel, key):
+def state_record(res_i, wheel, key, cycle_alpha=1.0):
     """(x, y, angle_deg, t0) of one state at the network rate; angle = crank angle per sample."""
     tt = je.sensors.toothed_wheel(
         res_i, wheel, timer_hz=NOISE["timer_hz"], jitter_s=NOISE["jitter_s"], key=key
     )
-    x, y, t0 = es.records_from_result(res_i, tt.tooth_time, acquisition_rate_hz=ACQ, decimation=DEC)
+    x, y, t0 = es.records_from_result(
+        res_i, tt.tooth_time, acquisition_rate_hz=ACQ, decimation=DEC, cycle_alpha=cycle_alpha
+    )
     d = np.asarray(res_i.cycle_duration_s, np.float64)
     starts = np.concatenate([[0.0], np.cumsum(d)[:-1]])
     t_grid = (starts[:, None] + np.asarray(res_i.time, np.float64)).ravel()
@@ -154,9 +161,11 @@ def main():
     if args.quick:
         speeds, bmeps, seconds = (1800.0, 3000.0), (1.83,), 3.0
         train_s, test_s, grid, steps = (0.5, 2.0), (2.0, 3.0), (200, 500, 1000), 40
+        alphas, k_alpha = (1.0, 0.0), 500
     else:
         speeds, bmeps, seconds = SPEEDS, BMEPS, 10.0
         train_s, test_s, grid, steps = (1.0, 6.0), (6.0, 10.0), GRID, args.steps
+        alphas, k_alpha = ALPHAS, 1000
     spec = je.presets.get("changfa-186f")
     g = spec.geometry
     rng = np.random.default_rng(7)
@@ -181,11 +190,21 @@ def main():
         )
     )
     n_states = len(target.op.speed_rpm)
-    states, data = [], []
+    states, data, by_alpha = [], [], []
     for i in range(n_states):
         res_i = jax.tree.map(lambda a: a[i], res)
-        x, y, angle, t0 = state_record(res_i, wheel, jax.random.key(100 + i))
-        data.append(split(x, y, angle, t0, train_s, test_s))
+        # One noise draw per state; each alpha conditions the same tooth times.
+        recs = {
+            a: split(*state_record(res_i, wheel, jax.random.key(100 + i), a), train_s, test_s)
+            for a in alphas
+        }
+        by_alpha.append(recs)
+        choice = {}
+        for a, (learn, val, _) in recs.items():
+            _, info = fit.fit_tdnn(learn, k_alpha, val_records=val, steps=0, rate_hz=RATE)
+            choice[a] = info.val_r2
+        a_best = max(choice, key=choice.get)
+        data.append(recs[a_best])
         states.append(
             {
                 "speed_rpm": float(target.op.speed_rpm[i]),
@@ -193,8 +212,11 @@ def main():
                 "bmep_bar": float(np.mean(res_i.bmep_pa) / 1e5),
                 "fuel_mass_mg": float(target.op.fuel_mass_mg[i]),
                 "pmax_bar": float(np.mean(res_i.pmax_pa) / 1e5),
+                "cycle_alpha": a_best,
+                "alpha_val_r2": {str(a): v for a, v in choice.items()},
             }
         )
+        print(f"state {i}: alpha {a_best} (val R2 at K={k_alpha}: {choice})")
     if args.peak_weight > 0:
         return peak_rerun(args, data, states, volume, start)
     skipped = []
@@ -237,28 +259,51 @@ def main():
             "val_r2": info.val_r2,
             **scores(model, test, volume),
         }
-        # Ours: look-ahead (non-causal window) and a wider network at the same delay.
-        lead_model, _ = fit.fit_tdnn(learn, k_best, val_records=val, steps=0, lead=k_best // 2)
-        st["lead"] = {"n_delays": k_best, "lead": k_best // 2, **scores(lead_model, test, volume)}
+        # The paper's raw pipeline (no cycle averaging) at the same K.
+        l1, v1, t1 = by_alpha[i][1.0]
+        raw_model, _ = fit.fit_tdnn(l1, k_best, val_records=v1, steps=0, rate_hz=RATE)
+        st["paper_pipeline"] = {
+            "n_delays": k_best,
+            "cycle_alpha": 1.0,
+            **scores(raw_model, t1, volume),
+        }
+        for key in ("msc", "cumulative_power", "dpdt_example"):
+            st["paper_pipeline"].pop(key)
         b = st["best"]
         print(
             f"state {i}: {st['speed_rpm']:.0f} rpm {st['bmep_bar']:.2f} bar  K={k_best} "
             f"R2 {b['r2']:.4f}  Pmax {b['pmax_error_pct']:.2f} %  "
             f"Ploc {b['ploc_error_deg']:.2f} deg"
             f"  MSC>= {b['msc_min_90pct']:.3f} ({b['harmonics_90pct']} harmonics)  "
-            f"lead R2 {st['lead']['r2']:.4f}  [{time.perf_counter() - start:.0f} s]"
+            f"alpha {st['cycle_alpha']}  raw-pipeline R2 {st['paper_pipeline']['r2']:.4f}  "
+            f"[{time.perf_counter() - start:.0f} s]"
         )
     # One model for all states.
+    # One model for all states: one conditioning for all, alpha chosen on validation at k_alpha.
     k_all = 2000 if not args.quick else 500
-    learn_all = [r for d in data for r in d[0]]
-    val_all = [r for d in data for r in d[1]]
     t = time.perf_counter()
+    choice_all = {}
+    for a in alphas:
+        _, info = fit.fit_tdnn(
+            [r for d in by_alpha for r in d[a][0]],
+            k_alpha,
+            val_records=[r for d in by_alpha for r in d[a][1]],
+            steps=0,
+            rate_hz=RATE,
+        )
+        choice_all[a] = info.val_r2
+    a_all = max(choice_all, key=choice_all.get)
+    data_all = [d[a_all] for d in by_alpha]
+    learn_all = [r for d in data_all for r in d[0]]
+    val_all = [r for d in data_all for r in d[1]]
     model_all, info_all = fit.fit_tdnn(learn_all, k_all, val_records=val_all, steps=steps)
     all_states = {
         "n_delays": k_all,
+        "cycle_alpha": a_all,
+        "alpha_val_r2": {str(a): v for a, v in choice_all.items()},
         "fit_s": time.perf_counter() - t,
         "kept": info_all.kept,
-        "per_state": [scores(model_all, d[2], volume) for d in data],
+        "per_state": [scores(model_all, d[2], volume) for d in data_all],
     }
     for s in all_states["per_state"]:
         for key in ("msc", "cumulative_power", "dpdt_example"):
@@ -274,6 +319,9 @@ def main():
         "test_s": test_s,
         "delay_grid": list(grid),
         "trials_per_delay": 1,
+        "cycle_alphas": list(alphas),
+        "alpha_chosen_at_n_delays": k_alpha,
+        "linear_range": "tanh pre-activation std 0.01 (fit.least_squares_tdnn linear_range)",
         "trials_note": "exact least squares is deterministic: 5 trials would give 5 identical fits",
         "budget_min": args.budget_min,
         "skipped_for_budget": skipped,

@@ -67,6 +67,7 @@ from ._tdnn_crank import (
 from ._tdnn_file import check_rate as check_rate, load_tdnn as load_tdnn, save_tdnn as save_tdnn
 from ._tdnn_input import (
     aligned_record as aligned_record,
+    cycle_average as cycle_average,
     decimate as decimate,
     pressure_signal as pressure_signal,
     records_from_dataset as records_from_dataset,

@@ -25,6 +25,39 @@ def decimate(values, factor: int):
     return values[..., ::factor]
 
 
+def cycle_average(speed, teeth_per_cycle: int, alpha: float):
+    """Cycle-synchronous average of per-tooth speed: causal, one average per tooth position.
+
+    s_c[j] = s_{c-1}[j] + a_c (v_c[j] - s_{c-1}[j]) with a_c = max(alpha, 1 / n_c), v_c[j] the
+    speed of tooth interval j in cycle c (intervals `teeth_per_cycle` apart) and n_c the cycles
+    seen there: a running mean at first, then an exponential average whose newest cycle weighs
+    `alpha` (1: no averaging, the raw speed; 0: the mean of every cycle so far). The timing noise
+    (independent per edge) falls as 1/sqrt(cycles) while the ripple, locked to the crank, stays;
+    what varies from cycle to cycle (CCV) is kept with weight ~alpha. NaN teeth keep the average.
+    """
+    if not 0.0 <= alpha <= 1.0:
+        raise ValueError(
+            f"cycle_average must be in [0, 1] (weight of the newest cycle), got {alpha}."
+        )
+    v = np.asarray(speed, np.float64)
+    if alpha >= 1.0:
+        return v.copy()
+    n_cyc = -(-v.size // teeth_per_cycle)
+    pad = np.full(n_cyc * teeth_per_cycle, np.nan)
+    pad[: v.size] = v
+    cyc = pad.reshape(n_cyc, teeth_per_cycle)
+    out = np.empty_like(cyc)
+    avg = np.full(teeth_per_cycle, np.nan)
+    count = np.zeros(teeth_per_cycle)
+    for c in range(n_cyc):
+        new = np.isfinite(cyc[c])
+        count += new
+        gain = np.maximum(alpha, 1.0 / np.maximum(count, 1.0))
+        avg = np.where(new, np.where(np.isfinite(avg), avg + gain * (cyc[c] - avg), cyc[c]), avg)
+        out[c] = avg
+    return out.ravel()[: v.size]
+
+
 def speed_signal(
     tooth_time,
     *,
@@ -32,8 +65,12 @@ def speed_signal(
     acquisition_rate_hz: float = 51200.0,
     decimation: int = 5,
     pitch_error_deg=None,
+    cycle_alpha: float = 1.0,
 ) -> je.sensors.UniformSignal:
     """Speed (rad/s) at `acquisition_rate_hz / decimation` from absolute tooth edge times (s).
+
+    `cycle_alpha < 1` conditions the per-tooth speed by `cycle_average` (720 deg = two
+    revolutions of teeth; no cam phase needed) before up-sampling; 1 is paper 001's pipeline.
 
     NaN edge times (outside a dataset's record) are dropped; the output starts at the first
     sample of the decimated grid (multiples of `decimation / acquisition_rate_hz` from t = 0)
@@ -51,7 +88,10 @@ def speed_signal(
     t = np.asarray(tooth_time, dtype=np.float64)
     t = t[np.isfinite(t)]
     dec = je.sensors.decode_wheel(t, pattern=pattern, pitch_error_deg=pitch_error_deg)
-    ok = np.isfinite(dec.speed)
+    speed = dec.speed
+    if cycle_alpha < 1.0:
+        speed = cycle_average(speed, 2 * dec.pattern.n_teeth, cycle_alpha)
+    ok = np.isfinite(speed)
     if ok.sum() < 3:
         raise ValueError("tooth_time: fewer than 3 decoded teeth; the record is too short.")
     net_rate = acquisition_rate_hz / decimation
@@ -60,7 +100,7 @@ def speed_signal(
     t0 = math.ceil(mid[0] * net_rate - 1e-9) / net_rate
     n_acq = int(math.floor((mid[-1] - t0) * acquisition_rate_hz + 1e-9)) + 1
     up = je.sensors.upsample_speed(
-        dec.time_s, dec.speed, rate_hz=acquisition_rate_hz, start_s=t0, n_samples=n_acq
+        dec.time_s, speed, rate_hz=acquisition_rate_hz, start_s=t0, n_samples=n_acq
     )
     return je.sensors.UniformSignal(
         values=decimate(up.values, decimation), start_s=t0, rate_hz=net_rate
@@ -111,10 +151,15 @@ def records_from_result(
     pattern: str = "60-2",
     acquisition_rate_hz: float = 51200.0,
     decimation: int = 5,
+    cycle_alpha: float = 1.0,
 ):
     """(x, y, start_s) of one operating point: its tooth times and its simulated pressure."""
     x = speed_signal(
-        tooth_time, pattern=pattern, acquisition_rate_hz=acquisition_rate_hz, decimation=decimation
+        tooth_time,
+        pattern=pattern,
+        acquisition_rate_hz=acquisition_rate_hz,
+        decimation=decimation,
+        cycle_alpha=cycle_alpha,
     )
     y = pressure_signal(
         res, cylinder=cylinder, acquisition_rate_hz=acquisition_rate_hz, decimation=decimation

@@ -125,13 +125,16 @@ def least_squares_tdnn(
     decimation: int = 5,
     domain: str = "time",
     feature: str = "speed",
+    linear_range: float = 0.01,
     key: jax.Array | None = None,
 ) -> tuple[TDNN, float, float]:
     """TDNN whose first unit is the ridge least-squares FIR; returns (model, ridge, val R2).
 
     The FIR maps the normalised speed to the normalised pressure; with `tanh` it enters in the
-    near-linear range (pre-activation std 0.1) and the output weight undoes that scale, so the
-    model starts at the linear optimum. Extra units (`hidden > 1`) start small.
+    linear range (pre-activation std `linear_range`, 0.01: at a 6-sigma peak tanh(0.06) is 0.12 %
+    short of 0.06) and the output weight undoes that scale, so the model starts at the linear
+    optimum. (At std 0.1 the peaks reach tanh(0.6) = 0.9 x 0.6: the net cut every Pmax by ~10 %
+    and lost 0.003-0.03 in R2 against its own least-squares FIR.) Extra units start small.
     """
     key = jax.random.key(0) if key is None else key
     check_records(records, n_delays, "records")
@@ -181,7 +184,7 @@ def least_squares_tdnn(
         key=key,
     )
     a_std = float(np.std(np.concatenate([p for p, _ in pairs]))) or 1.0
-    s = 1.0 if activation == "identity" else 0.1 / a_std
+    s = 1.0 if activation == "identity" else linear_range / a_std
     if activation in ("identity", "tanh"):
         out0, bias0 = 1.0 / s, 0.0
     else:

@@ -140,6 +140,40 @@ def test_least_squares_recovers_an_fir():
     assert np.max(np.abs(np.delete(w, [7, 30]))) < 1e-3 * 0.5e6
 
 
+def test_tanh_model_keeps_the_least_squares_accuracy():
+    """The tanh unit starts in its linear range: the model scores what its linear FIR scores
+    (at pre-activation std 0.1 the peaks came out ~10 % low and R2 fell by 0.003-0.03)."""
+    from fit._tdnn import evaluate_r2
+
+    x, y = _periodic_records()
+    y = y + 4e5 * np.maximum(x - 302.0, 0.0) ** 2  # peaky target, still a function of x
+    rec, val = [(x[:4000], y[:4000])], [(x[4000:], y[4000:])]
+    model, _, score = least_squares_tdnn(rec, 64, val_records=val, activation="tanh")
+    assert evaluate_r2(model, val) == pytest.approx(score, abs=2e-5)
+    p = np.asarray(model(jnp.asarray(val[0][0])))
+    lin, _, _ = least_squares_tdnn(rec, 64, val_records=val, activation="identity")
+    np.testing.assert_allclose(p.max(), np.asarray(lin(jnp.asarray(val[0][0]))).max(), rtol=3e-3)
+
+
+def test_cycle_average_running_mean_then_exponential():
+    rng = np.random.default_rng(0)
+    ripple = rng.standard_normal(8)
+    v = np.tile(ripple, 40) + 0.5 * rng.standard_normal(320)
+    v[13] = np.nan  # an unknown tooth keeps its average
+    mean = es.cycle_average(v, 8, 0.0)
+    c = v.reshape(40, 8)
+    np.testing.assert_allclose(mean[-8:], np.nanmean(c, axis=0), rtol=1e-12)
+    assert mean[13] == mean[5]
+    np.testing.assert_array_equal(es.cycle_average(v, 8, 1.0), v)
+    # Exponential: the newest cycle weighs alpha once more than 1/alpha cycles were seen.
+    ex = es.cycle_average(v, 8, 0.25)
+    np.testing.assert_allclose(ex[-8:], ex[-16:-8] + 0.25 * (v[-8:] - ex[-16:-8]), rtol=1e-12)
+    # The noise falls, the crank-locked ripple stays.
+    assert np.std(mean[-80:] - np.tile(ripple, 10)) < 0.2 * np.std(v[-80:] - np.tile(ripple, 10))
+    with pytest.raises(ValueError, match="cycle_average"):
+        es.cycle_average(v, 8, 1.5)
+
+
 def test_tiny_training_run_reduces_the_loss():
     """From a random start, `fit.train` on TDNN windows lowers the loss by a large factor."""
     x, y = _periodic_records()
