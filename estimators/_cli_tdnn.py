@@ -19,8 +19,11 @@ def _fail(msg: str, code: int = 1):
     raise typer.Exit(code)
 
 
-def read_records(path: Path, *, rate_hz: float, decimation: int, cylinder: int = 0):
-    """[(x, y, start_s)] at `rate_hz` from a dataset or a record file; ValueError when unusable."""
+def read_records(
+    path: Path, *, rate_hz: float, decimation: int, cylinder: int = 0, cycle_alpha: float = 1.0
+):
+    """[(x, y, start_s)] at `rate_hz` from a dataset or a record file; ValueError when unusable.
+    `cycle_alpha < 1` (cycle-averaged speed, `cycle_average`) needs tooth times: a dataset."""
     import h5py
 
     if not path.exists():
@@ -43,6 +46,11 @@ def read_records(path: Path, *, rate_hz: float, decimation: int, cylinder: int =
             )
         if x.shape != y.shape:
             raise ValueError(f"{path}: speed {x.shape} and pressure {y.shape} differ in shape.")
+        if cycle_alpha < 1.0:
+            raise ValueError(
+                f"{path}: a record file has no tooth times, so its speed cannot be cycle-averaged "
+                f"(cycle_alpha {cycle_alpha:g}); give a dataset or use cycle_alpha 1."
+            )
         return [(x[i], y[i], float(start[i])) for i in range(x.shape[0])]
     import jaxengine as je
 
@@ -50,8 +58,43 @@ def read_records(path: Path, *, rate_hz: float, decimation: int, cylinder: int =
 
     ds = je.io.load(path)
     return records_from_dataset(
-        ds, cylinder=cylinder, acquisition_rate_hz=rate_hz * decimation, decimation=decimation
+        ds,
+        cylinder=cylinder,
+        acquisition_rate_hz=rate_hz * decimation,
+        decimation=decimation,
+        cycle_alpha=cycle_alpha,
     )
+
+
+AUTO_ALPHAS = (1.0, 1.0 / 16, 1.0 / 64, 0.0)
+
+
+def _split(recs, val_fraction):
+    learn, val = [], []
+    for x, y, _ in recs:
+        n = int(round((1.0 - val_fraction) * x.size))
+        learn.append((x[:n], y[:n]))
+        val.append((x[n:], y[n:]))
+    return learn, val
+
+
+def _parse_alpha(text: str):
+    if text == "auto":
+        return None
+    try:
+        a = float(text)
+    except ValueError:
+        a = -1.0
+    if not 0.0 <= a <= 1.0:
+        raise ValueError(f"--cycle-alpha must be 'auto' or a number in [0, 1], got {text!r}.")
+    return a
+
+
+def _is_record_file(path: Path) -> bool:
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        return "speed" in f and "pressure" in f and "rate_hz" in f.attrs
 
 
 def train_tdnn(
@@ -70,6 +113,12 @@ def train_tdnn(
     val_fraction: float = typer.Option(0.1, help="last fraction of each record for validation."),
     rate: float = typer.Option(10240.0, help="network sample rate, Hz (acquisition / 5)."),
     cylinder: int = typer.Option(0, help="cylinder whose pressure is the target (0-based)."),
+    cycle_alpha: str = typer.Option(
+        "auto",
+        help="weight of the newest cycle in the per-tooth speed average (1: raw speed, the "
+        "paper's; 0: mean of all cycles so far); auto: 1, 1/16, 1/64 or 0, best on validation "
+        "(datasets only; record files use 1).",
+    ),
     seed: int = typer.Option(0, help="PRNG seed."),
     overwrite: bool = typer.Option(False, help="replace an existing --out."),
 ):
@@ -88,12 +137,30 @@ def train_tdnn(
     if not 0.0 < val_fraction < 0.5:
         _fail(f"--val-fraction must be in (0, 0.5), got {val_fraction}.")
     try:
+        alpha = _parse_alpha(cycle_alpha)
         recs = read_records(data, rate_hz=rate, decimation=5, cylinder=cylinder)
-        learn, val = [], []
-        for x, y, _ in recs:
-            n = int(round((1.0 - val_fraction) * x.size))
-            learn.append((x[:n], y[:n]))
-            val.append((x[n:], y[n:]))
+        if alpha is None:  # auto: least squares at K for each conditioning, best on validation
+            is_dataset = not _is_record_file(data)
+            alpha, best, chosen = 1.0, -np.inf, recs
+            for a in AUTO_ALPHAS if is_dataset else (1.0,):
+                r = (
+                    recs
+                    if a == 1.0
+                    else read_records(
+                        data, rate_hz=rate, decimation=5, cylinder=cylinder, cycle_alpha=a
+                    )
+                )
+                lv = _split(r, val_fraction)
+                _, inf = fit.fit_tdnn(lv[0], delays, val_records=lv[1], steps=0, rate_hz=rate)
+                typer.echo(f"cycle_alpha {a:g}: validation R2 {inf.val_r2:.4f}", err=True)
+                if inf.val_r2 > best:
+                    alpha, best, chosen = a, inf.val_r2, r
+            recs = chosen
+        elif alpha < 1.0:
+            recs = read_records(
+                data, rate_hz=rate, decimation=5, cylinder=cylinder, cycle_alpha=alpha
+            )
+        learn, val = _split(recs, val_fraction)
         typer.echo(
             f"{len(recs)} record(s), {sum(r[0].size for r in recs) / rate:.1f} s at {rate:g} Hz; "
             f"least squares for K = {delays} ...",
@@ -109,6 +176,7 @@ def train_tdnn(
             rate_hz=rate,
             steps=steps,
             peak_weight=peak_weight,
+            cycle_alpha=alpha,
             key=jax.random.key(seed),
             progress=steps > 0,
         )
@@ -116,7 +184,7 @@ def train_tdnn(
         _fail(str(e))
     typer.echo(
         f"validation R2: least squares {info.val_r2_least_squares:.4f}, final {info.val_r2:.4f} "
-        f"(kept the {info.kept.replace('_', ' ')} model)",
+        f"(kept the {info.kept.replace('_', ' ')} model; cycle_alpha {alpha:g})",
         err=True,
     )
     save_tdnn(
@@ -152,7 +220,11 @@ def predict_tdnn(
     try:
         model = load_tdnn(model_path)
         recs = read_records(
-            data, rate_hz=model.rate_hz, decimation=model.decimation, cylinder=cylinder
+            data,
+            rate_hz=model.rate_hz,
+            decimation=model.decimation,
+            cylinder=cylinder,
+            cycle_alpha=model.cycle_alpha,
         )
         rows = []
         for i, (x, y, t0) in enumerate(recs):

@@ -61,6 +61,8 @@ class TDNN(eqx.Module):
     - `bias` [hidden], `out_weight` [hidden], `out_bias` []: eq. 1 b-c.
     - `x_norm`, `y_norm`: input (rad/s) and output (Pa) normalisers.
     - `activation`, `lead`, `feature` ("speed", or "energy": x^2 / 2): static.
+    - `cycle_alpha`: the input conditioning the model was trained on (static): the weight of the
+      newest cycle in `estimators.cycle_average` of the per-tooth speed (1: none, the paper's).
     - `rate_hz`: network sample rate (Hz; samples per degree when
       `domain="crank"`); `decimation`: acquisition rate = `rate_hz * decimation` (paper: 5).
 
@@ -92,6 +94,7 @@ class TDNN(eqx.Module):
     decimation: int = eqx.field(static=True)
     domain: str = eqx.field(static=True)
     feature: str = eqx.field(static=True)
+    cycle_alpha: float = eqx.field(static=True)
 
     def __init__(
         self,
@@ -104,6 +107,7 @@ class TDNN(eqx.Module):
         decimation: int = 5,
         domain: str = "time",
         feature: str = "speed",
+        cycle_alpha: float = 1.0,
         x_norm: Normaliser | None = None,
         y_norm: Normaliser | None = None,
         key: PRNGKeyArray,
@@ -111,6 +115,8 @@ class TDNN(eqx.Module):
         check_hyperparameters(n_delays, hidden, lead, activation, rate_hz, decimation, domain)
         if feature not in FEATURES:
             raise ValueError(f"feature={feature!r}; choose one of {', '.join(FEATURES)}.")
+        if not 0.0 <= cycle_alpha <= 1.0:
+            raise ValueError(f"cycle_alpha must be in [0, 1], got {cycle_alpha!r}.")
         k1, k2 = jax.random.split(key)
         dtype = jnp.result_type(float)
         self.weight = jax.random.normal(k1, (hidden, n_delays), dtype) / math.sqrt(n_delays)
@@ -125,6 +131,7 @@ class TDNN(eqx.Module):
         self.decimation = int(decimation)
         self.domain = domain
         self.feature = feature
+        self.cycle_alpha = float(cycle_alpha)
 
     @property
     def n_delays(self) -> int:
@@ -150,6 +157,7 @@ class TDNN(eqx.Module):
             "decimation": self.decimation,
             "domain": self.domain,
             "feature": self.feature,
+            "cycle_alpha": self.cycle_alpha,
         }
 
     def hidden_preactivation(self, z, method: str = "fft"):

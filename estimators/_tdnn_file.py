@@ -100,6 +100,7 @@ def load_tdnn(path: str | os.PathLike) -> TDNN:
     try:
         hp = dict(header["hyperparameters"])
         hp.setdefault("feature", "speed")
+        hp.setdefault("cycle_alpha", 1.0)
         dtype = jnp.dtype(header["dtype"])
         skeleton = TDNN(
             int(hp.pop("n_delays")),

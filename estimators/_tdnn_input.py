@@ -168,9 +168,15 @@ def records_from_result(
 
 
 def records_from_dataset(
-    ds, *, cylinder: int = 0, acquisition_rate_hz: float = 51200.0, decimation: int = 5
+    ds,
+    *,
+    cylinder: int = 0,
+    acquisition_rate_hz: float = 51200.0,
+    decimation: int = 5,
+    cycle_alpha: float = 1.0,
 ):
-    """One (x, y, start_s) per operating point of a `je.io.Dataset` with a `wheel` sensor."""
+    """One (x, y, start_s) per operating point of a `je.io.Dataset` with a `wheel` sensor
+    (`cycle_alpha`: see `speed_signal`)."""
     if "wheel" not in ds.sensors:
         raise ValueError(
             "dataset has no 'wheel' sensor (tooth_time): simulate it with the toothed wheel "
@@ -192,6 +198,7 @@ def records_from_dataset(
                 cylinder=cylinder,
                 acquisition_rate_hz=acquisition_rate_hz,
                 decimation=decimation,
+                cycle_alpha=cycle_alpha,
             )
         )
     return out

@@ -125,6 +125,7 @@ def least_squares_tdnn(
     decimation: int = 5,
     domain: str = "time",
     feature: str = "speed",
+    cycle_alpha: float = 1.0,
     linear_range: float = 0.01,
     key: jax.Array | None = None,
 ) -> tuple[TDNN, float, float]:
@@ -179,6 +180,7 @@ def least_squares_tdnn(
         decimation=decimation,
         domain=domain,
         feature=feature,
+        cycle_alpha=cycle_alpha,
         x_norm=Normaliser(jnp.asarray(xn[0], dtype), jnp.asarray(xn[1], dtype)),
         y_norm=Normaliser(jnp.asarray(yn[0], dtype), jnp.asarray(yn[1], dtype)),
         key=key,
@@ -269,6 +271,7 @@ def fit_tdnn(
     decimation: int = 5,
     domain: str = "time",
     feature: str = "speed",
+    cycle_alpha: float = 1.0,
     steps: int = 300,
     learning_rate: float = 1e-4,
     batch_size: int | None = 16,
@@ -284,6 +287,8 @@ def fit_tdnn(
     windows of `window` outputs, validation R2 deciding which model comes back. `steps=0`
     returns the least-squares model. `peak_weight > 0` trains on `peak_weighted_loss` instead
     of the MSE and returns the trained model (best on the weighted validation loss).
+    `cycle_alpha` records the conditioning the speed records went through
+    (`estimators.speed_signal(cycle_alpha=)`), so that predicting repeats it.
 
     !!! example
         ```python
@@ -313,6 +318,7 @@ def fit_tdnn(
         decimation=decimation,
         domain=domain,
         feature=feature,
+        cycle_alpha=cycle_alpha,
         key=k_init,
     )
     if steps <= 0:

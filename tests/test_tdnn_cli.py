@@ -1,6 +1,7 @@
 """`jaxengine train tdnn` / `predict tdnn` on small record files, and the input pipeline."""
 
 import h5py
+import jax
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -108,6 +109,31 @@ def test_cli_errors(trained, tmp_path):
     assert r.exit_code == 1 and "shorter than the model's delay window" in r.output
     r = run("train", "tdnn", "--data", str(data), "--out", str(model))
     assert r.exit_code == 1 and "exists" in r.output
+    new = str(tmp_path / "m.eqx")
+    r = run("train", "tdnn", "--data", str(data), "--out", new, "--cycle-alpha", "0.1")
+    assert r.exit_code == 1 and "cannot be cycle-averaged" in r.output
+    r = run("train", "tdnn", "--data", str(data), "--out", new, "--cycle-alpha", "2")
+    assert r.exit_code == 1 and "--cycle-alpha must be" in r.output
+
+
+def test_cycle_averaged_speed_signal_and_its_model_file(tmp_path):
+    """A cycle-averaged speed: same grid as the raw one, less timing noise; the model file
+    keeps the conditioning."""
+    from jaxengine.sensors import synthetic_result
+
+    res = synthetic_result(speed_rpm=1800.0, ripple=0.02, n_cycles=12)
+    tt = je.sensors.toothed_wheel(res, timer_hz=1e6, jitter_s=1e-6, key=jax.random.key(0))
+    exact = es.speed_signal(je.sensors.toothed_wheel(res, timer_hz=None).tooth_time)
+    raw = es.speed_signal(tt.tooth_time)
+    avg = es.speed_signal(tt.tooth_time, cycle_alpha=0.0)
+    assert avg.start_s == raw.start_s and avg.values.shape == raw.values.shape
+    n = min(raw.values.size, exact.values.size)
+    tail = slice(n // 2, n)  # after six cycles of averaging
+    err = lambda s: np.nanstd(np.asarray(s.values)[tail] - np.asarray(exact.values)[tail])
+    assert err(avg) < 0.6 * err(raw)
+    model = es.TDNN(16, cycle_alpha=0.25, key=jax.random.key(0))
+    es.save_tdnn(tmp_path / "m.eqx", model)
+    assert es.load_tdnn(tmp_path / "m.eqx").cycle_alpha == 0.25
 
 
 def test_speed_signal_pipeline_tracks_the_true_speed():
