@@ -1,5 +1,9 @@
 """Misfire detection by the sliding-mode observer's heat release vs the segment-time baseline.
 
+The observer's flag (`Observation.misfire`): each event's energy balance (heat release of the
+estimated pressure plus the heat-equivalent of the speed the model did not explain) below 0.55
+times that cylinder's trailing median; gains scheduled on each record's speed noise.
+
 dmb-i4 over a speed x load grid (600-6000 rpm x intake 0.4-1.0 bar, operating points with BMEP
 >= 1 bar scored), full misfires injected by pattern (1.2 % of events, plus 0.3 % partial burns at
 heat fraction 0.5, reported apart), 60-2 wheel on the flywheel captured by a 40 MHz timer with
@@ -56,6 +60,7 @@ def main(quick: bool):
         "true": [],
         "frac_true": [],
         "frac_obs": [],
+        "energy_obs": [],
         "valid": [],
         "speed": [],
         "pin": [],
@@ -105,6 +110,7 @@ def main(quick: bool):
             rows["base"].append(np.asarray(base.misfire))
             rows["true"].append(pat)
             rows["frac_obs"].append(np.asarray(obs.heat_release_fraction))
+            rows["energy_obs"].append(np.asarray(obs.energy_fraction))
             rows["valid"].append(valid)
             rows["speed"].append(np.broadcast_to(sp[:, None, None], pat.shape))
             rows["pin"].append(np.broadcast_to(pi[:, None, None], pat.shape))
@@ -140,6 +146,15 @@ def main(quick: bool):
         "median_estimated": float(np.median(cat["frac_obs"][partial])),
         "p10": float(np.percentile(cat["frac_obs"][partial], 10)),
         "p90": float(np.percentile(cat["frac_obs"][partial], 90)),
+        "energy_fraction_median": float(np.median(cat["energy_obs"][partial])),
+        "energy_fraction_p10": float(np.percentile(cat["energy_obs"][partial], 10)),
+        "energy_fraction_p90": float(np.percentile(cat["energy_obs"][partial], 90)),
+    }
+    out["observer_energy_fraction"] = {
+        "normal_p0.1": float(np.percentile(cat["energy_obs"][normal], 0.1)),
+        "normal_median": float(np.median(cat["energy_obs"][normal])),
+        "misfire_median": float(np.median(cat["energy_obs"][full])),
+        "misfire_max": float(np.max(cat["energy_obs"][full])),
     }
     per_speed = {}
     for s in speeds:

@@ -10,7 +10,9 @@ cycle-to-cycle variation is the model error it must correct. First and last cycl
 Window W: IVC..EVO without |theta - TDC| < 20 deg and |theta - BDC| < 20 deg. Metrics: speed RMS
 over the mean cycle ripple (peak to peak); 95th percentile over cycles of max over W of
 |p_hat - p| / p per load class; mean |p_hat_max - p_max| / p_max against predicting the mean
-cycle's p_max. Also: the sliding modes (sign, super-twisting, pure Luenberger), robustness to a
+cycle's p_max. The default gains are scheduled on each record's speed noise and ripple
+(`estimators.scheduled_bandwidth`); the former fixed bandwidth 1.5 is kept as a variant. Also: the
+sliding modes (sign, super-twisting, pure Luenberger), robustness to a
 wrong Wiebe form factor (m + 1), efficiency (a 6.908 -> 4.6) and start (+-5 deg), a 10 MHz timer,
 and dmb-i4 at the same points (each cylinder observed in its own firing interval).
 Writes benchmarks/results/observer_targets.json.
@@ -117,8 +119,22 @@ def main(quick):
     wiebe = estimators.calibration_wiebe(res)
     kw = dict(speed_rpm=sp, intake_pressure_bar=pi, n_cycles=n_cycles)
     runs = {}
+    # The bandwidth each point's record gets from its speed noise and ripple (the default).
+    out["scheduled_bandwidth_per_rad"] = []
+    for i in range(sp.size):
+        row = np.asarray(tt.tooth_time)[i]
+        ok = np.isfinite(row)
+        one = je.sensors.ToothTimes(
+            row[ok], tt.tooth_index[ok], tt.tooth_angle_deg[ok], tt.tooth_cycle[ok]
+        )
+        noise, ripple = estimators.speed_noise(estimators.tooth_intervals(one)[0])
+        out["scheduled_bandwidth_per_rad"].append(
+            {"noise_rad_s": noise, "ripple_rad_s": ripple,
+             "nu": estimators.scheduled_bandwidth(noise, ripple)}
+        )
     variants = {
         "boundary": {},
+        "boundary_fixed_bandwidth_1.5": {"bandwidth_per_rad": 1.5},
         "sign": {"mode": "sign"},
         "super_twisting": {"mode": "super_twisting"},
         "luenberger": {"mode": "luenberger"},

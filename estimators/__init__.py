@@ -35,6 +35,7 @@ from ._misfire_baseline import (
 from ._observe import (
     Observation as Observation,
     calibration_wiebe as calibration_wiebe,
+    event_energy_fraction as event_energy_fraction,
     make_observer as make_observer,
     observe_batch as observe_batch,
     observe_intervals as observe_intervals,
@@ -43,6 +44,7 @@ from ._observer_gains import (
     ObserverGains as ObserverGains,
     check_gains as check_gains,
     design_gains as design_gains,
+    scheduled_bandwidth as scheduled_bandwidth,
 )
 from ._observer_model import ObserverModel as ObserverModel, observer_model as observer_model
 from ._smo import (
@@ -74,4 +76,4 @@ from ._tdnn_input import (
     records_from_result as records_from_result,
     speed_signal as speed_signal,
 )
-from ._tooth_periods import tooth_intervals as tooth_intervals
+from ._tooth_periods import speed_noise as speed_noise, tooth_intervals as tooth_intervals

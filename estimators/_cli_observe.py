@@ -9,6 +9,7 @@ Output HDF5 (one dataset per name, leading axis the operating point):
 | `omega_true`, `omega_pred` | [n_ops, C, S] | rad/s of the sensor mass, cylinder 1's axis |
 | `heat_release` | [n_ops, C, n_cyl, S] | J, cumulative from IVC, from the estimated pressure |
 | `heat_release_fraction` | [n_ops, C, n_cyl] | total over the expected heat |
+| `energy_fraction` | [n_ops, C, n_cyl] | energy balance of the event (what `misfire_pred` scores) |
 | `misfire_true`, `misfire_pred`, `abnormal_pred`, `valid` | [n_ops, C, n_cyl] | uint8 flags |
 | `ops/<field>` | [n_ops] | the operating points |
 """
@@ -96,6 +97,7 @@ def _observe(data, out, mode, overwrite):
         f["omega_pred"] = np.asarray(obs.omega)
         f["heat_release"] = np.asarray(obs.heat_release)
         f["heat_release_fraction"] = np.asarray(obs.heat_release_fraction)
+        f["energy_fraction"] = np.asarray(obs.energy_fraction)
         f["misfire_true"] = np.asarray(res.misfire).astype(np.uint8)
         f["misfire_pred"] = np.asarray(obs.misfire).astype(np.uint8)
         f["abnormal_pred"] = np.asarray(obs.abnormal).astype(np.uint8)

@@ -8,16 +8,28 @@ over IVC..EVO, gamma the observer model's (moving with its nominal burned fracti
 its Woschni wall heat. A full misfire releases (almost) nothing: the total over the model's
 expected heat, the heat-release fraction, separates it; a fraction well away from 1 flags an
 abnormal (partial or excess) combustion.
+
+The flags are scored on each event's energy balance (`Observation.energy_fraction`: the heat
+release plus the heat-equivalent of the speed the observer's model did not explain) against an
+adaptive reference, the trailing median of that cylinder's events (`adaptive_classify`): it
+absorbs a per-cylinder bias of the estimate (torsion, pitch residuals) as ECU detectors do.
 """
 
 import jax.numpy as jnp
 
 
 MISFIRE_FRACTION = 0.45
-"""Heat-release fraction below which an event is called a misfire."""
+"""Heat-release fraction below which an event is called a misfire (`classify`)."""
 
 ABNORMAL_RANGE = (0.75, 1.25)
 """Fractions outside this range (and not a misfire) are flagged abnormal."""
+
+MISFIRE_RATIO = 0.55
+"""`adaptive_classify`: an event whose energy fraction is below this ratio times its cylinder's
+trailing median is a misfire (chosen on design points, benchmarks/observer_calibrate.py)."""
+
+WINDOW_CYCLES = 50
+"""Trailing window (cycles) of the adaptive reference."""
 
 
 def heat_release(model, grid_deg, pressure, *, trace_speed):
@@ -45,3 +57,19 @@ def classify(fraction):
     misfire = fraction < MISFIRE_FRACTION
     abnormal = ~misfire & ((fraction < ABNORMAL_RANGE[0]) | (fraction > ABNORMAL_RANGE[1]))
     return misfire, abnormal
+
+
+def adaptive_classify(fraction, *, ratio=MISFIRE_RATIO, window_cycles=WINDOW_CYCLES):
+    """(misfire, abnormal, reference) from per-event fractions [C, n_cyl] of one record: the
+    reference is each cylinder's trailing median over `window_cycles` (NaN ignored, floored at
+    0.5 so a run of misfires cannot drag it down); misfire below `ratio` times it, abnormal
+    outside `ABNORMAL_RANGE` times it."""
+    from ._misfire_baseline import _window_stat
+
+    ref = _window_stat(fraction, window_cycles, lambda w: jnp.nanmedian(w, axis=0))
+    ref = jnp.maximum(jnp.where(jnp.isfinite(ref), ref, 1.0), 0.5)
+    ok = jnp.isfinite(fraction)
+    misfire = ok & (fraction < ratio * ref)
+    lo, hi = ABNORMAL_RANGE
+    abnormal = ok & ~misfire & ((fraction < lo * ref) | (fraction > hi * ref))
+    return misfire, abnormal, ref

@@ -13,11 +13,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
-from ._heat_release_obs import classify, heat_release
+from ._heat_release_obs import adaptive_classify, heat_release
 from ._observer_gains import check_gains, design_gains
 from ._observer_model import observer_model
-from ._smo import SlidingModeObserver, ToothInterval
-from ._tooth_periods import tooth_intervals
+from ._smo import SlidingModeObserver, ToothInterval, open_loop_cycle
+from ._tooth_periods import speed_noise, tooth_intervals
 
 
 class Observation(eqx.Module):
@@ -31,10 +31,15 @@ class Observation(eqx.Module):
       IVC (0 outside IVC..EVO before IVC, held after EVO);
     - `heat_release_fraction` [C, n_cyl]: total over the model's expected heat (1 normal, 0 a full
       misfire);
-    - `misfire` [C, n_cyl] bool: fraction below `MISFIRE_FRACTION`; `abnormal` [C, n_cyl] bool: a
-      partial burn or an excess (fraction outside [0.75, 1.25]) that is not a misfire;
+    - `misfire` [C, n_cyl] bool: `energy_fraction` below `MISFIRE_RATIO` (0.55) times the
+      cylinder's trailing median; `abnormal` [C, n_cyl] bool: a partial burn or an excess
+      (outside [0.75, 1.25] times that median) that is not a misfire;
     - `valid` [C, n_cyl] bool: the event lies wholly inside the record (scored events);
-    - `innovation` [n] (rad/s) and `ext_torque` [n] (N m) per tooth interval.
+    - `energy_fraction` [C, n_cyl]: the energy balance of the event, `heat_release_fraction`
+      plus the heat-equivalent of the speed the model could not explain over the cylinder's
+      firing interval (see `event_energy_fraction`); 1 normal, about 0 a full misfire;
+    - `innovation` [n] (rad/s), `ext_torque` [n] (N m) and `speed_correction` [n] (rad/s) per
+      tooth interval, `interval_end_deg` [n] (cylinder-1 angle of each interval's end, deg).
     """
 
     crank_angle_deg: Float[Array, " samples"]
@@ -45,8 +50,11 @@ class Observation(eqx.Module):
     misfire: Bool[Array, "cycles cyl"]
     abnormal: Bool[Array, "cycles cyl"]
     valid: Bool[Array, "cycles cyl"]
+    energy_fraction: Float[Array, "cycles cyl"]
     innovation: Float[Array, " n"]
     ext_torque: Float[Array, " n"]
+    speed_correction: Float[Array, " n"]
+    interval_end_deg: Float[Array, " n"]
 
 
 def calibration_wiebe(res):
@@ -85,6 +93,54 @@ def _to_grid(trace, model, n_cycles, n_samples):
     return grid, pc, omega
 
 
+def indicated_efficiency(model, omega):
+    """Work the burn adds per joule of heat (dimensionless): the closed-cycle integral of
+    (p_fired - p_motored) dV of the model's open-loop cycle over its energy, per cylinder."""
+    p_fired, _ = open_loop_cycle(model, omega)
+    motored = eqx.tree_at(lambda m: m.energy_j, model, 0.0 * model.energy_j)
+    p_mot, _ = open_loop_cycle(motored, omega)
+    th = jnp.arange(720, dtype=p_fired.dtype) - 360.0
+    own = model.own_angle(th[:, None])  # [720, n_cyl]
+    vol = model.kinematics(own)[0]
+    dv = jnp.roll(vol, -1, axis=0) - vol
+    dp = 0.5 * ((p_fired - p_mot) + jnp.roll(p_fired - p_mot, -1, axis=0))
+    closed = model.closed(own)
+    work = jnp.sum(jnp.where(closed, dp * dv, 0.0), axis=0)
+    return work / jnp.maximum(model.energy_j, 1e-9)
+
+
+def event_energy_fraction(
+    model, trace, fraction, n_cycles, *, trace_speed, start_deg=0.0, length_deg=None
+):
+    """Energy balance of each firing event [C, n_cyl] (dimensionless).
+
+    The heat-release fraction of the estimated pressure sees only what the pressure correction
+    took up; what the observer put into its speed instead (the jumps T (l1 e + k1 sgn e), the
+    equivalent output injection) is kinetic energy the model's torque did not explain. Over
+    cylinder c's firing interval [TDC + start, TDC + start + length] (cylinder-1 angle, default
+    length 720 / n_cyl) it is dE = sum J(theta) omega_hat d_omega (J), the heat-equivalent
+    dE / eta (eta the model's indicated efficiency), and
+
+        energy_fraction = heat_release_fraction + dE / (eta E)          (E the model's heat)
+    """
+    n = model.n_cylinders
+    length = 720.0 / n if length_deg is None else length_deg
+    th_end = trace.theta_deg[:, -1]
+    omega_end = trace.omega[:, -1]
+    lever = model.kinematics(model.own_angle(th_end[:, None]))[1]
+    inertia = model.inertia_at(lever)
+    de = inertia * omega_end * trace.speed_correction  # J per interval
+    cum = jnp.concatenate([jnp.zeros((1,), de.dtype), jnp.cumsum(de)])
+    th = jnp.concatenate([trace.theta_deg[:1, 0], th_end])
+    k = jnp.arange(n_cycles, dtype=th.dtype)
+    s0 = 720.0 * k[:, None] + model.firing_angles_deg[None, :] + start_deg  # [C, n_cyl]
+    inside = (s0 >= th[0]) & (s0 + length <= th[-1])
+    energy = jnp.interp(s0 + length, th, cum) - jnp.interp(s0, th, cum)
+    eta = indicated_efficiency(model, trace_speed)
+    extra = energy / (eta * jnp.maximum(model.energy_j, 1e-9))[None, :]
+    return jnp.where(inside, fraction + extra, jnp.nan)
+
+
 def observe_intervals(
     observer: SlidingModeObserver,
     meas: ToothInterval,
@@ -107,7 +163,8 @@ def observe_intervals(
     frac = total / (model.energy_j[None, :])
     closed = (grid >= model.intake_close_deg) & (grid <= model.exhaust_open_deg)
     valid = jnp.all(jnp.isfinite(p) | ~closed, axis=-1)
-    misfire, abnormal = classify(frac)
+    efrac = event_energy_fraction(model, trace, frac, n_cycles, trace_speed=observer.gains.speed)
+    misfire, abnormal, _ = adaptive_classify(jnp.where(valid, efrac, jnp.nan))
     return Observation(
         crank_angle_deg=grid,
         pressure=p,
@@ -117,8 +174,11 @@ def observe_intervals(
         misfire=misfire & valid,
         abnormal=abnormal & valid,
         valid=valid,
+        energy_fraction=efrac,
         innovation=trace.innovation,
         ext_torque=trace.ext_torque,
+        speed_correction=trace.speed_correction,
+        interval_end_deg=trace.theta_deg[:, -1],
     )
 
 
@@ -248,9 +308,17 @@ def observe_batch(
         m=bc(wiebe.m),
         energy_j=bc(wiebe.energy_j),
     )
+    # Gains scheduled on each record's own speed noise and ripple (unless the caller fixes
+    # them): the noise of the per-tooth speed (timer, jitter, pitch residuals) and its ripple.
+    stats = [speed_noise(m[0]) for m in metas]
     observers = [
         make_observer(
             spec,
+            **{
+                k: v
+                for k, v in (("noise_rad_s", stats[i][0]), ("ripple_rad_s", stats[i][1]))
+                if k not in gain_kwargs and not (k == "noise_rad_s" and "timer_hz" in gain_kwargs)
+            },
             speed_rpm=float(speed[i]),
             intake_pressure_bar=float(pin[i]),
             wiebe=je.Wiebe(

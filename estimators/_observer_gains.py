@@ -32,6 +32,20 @@ from jaxtyping import Array, Float
 
 MODES = ("boundary", "sign", "super_twisting", "luenberger")
 
+BANDWIDTH_SCHEDULE = dict(gain=0.07, nu_min=0.15, nu_max=1.5)
+"""nu = clip(gain sqrt(ripple / noise), nu_min, nu_max): the Luenberger pole per radian from the
+record's speed ripple over its per-tooth speed noise (a steady-state Kalman filter's bandwidth
+grows as the square root of the signal-to-noise ratio). `gain` was fitted on design operating
+points (benchmarks/observer_calibrate.py: seeds and points apart from the benchmarks' tests)."""
+
+
+def scheduled_bandwidth(noise_rad_s, ripple_rad_s, schedule=None):
+    """Luenberger bandwidth nu (per rad) from the speed noise and ripple (rad/s), see
+    `BANDWIDTH_SCHEDULE`."""
+    s = BANDWIDTH_SCHEDULE if schedule is None else schedule
+    snr = np.asarray(ripple_rad_s, float) / np.maximum(np.asarray(noise_rad_s, float), 1e-12)
+    return float(np.clip(s["gain"] * np.sqrt(snr), s["nu_min"], s["nu_max"]))
+
 
 def _arr(x):
     return jnp.asarray(x, dtype=jnp.result_type(float))
@@ -74,9 +88,10 @@ def design_gains(
     model,
     speed_rpm,
     *,
-    bandwidth_per_rad: float = 1.5,
+    bandwidth_per_rad: float | None = None,
     sliding_rate_per_rad: float = 1.0,
     noise_rad_s=None,
+    ripple_rad_s=None,
     timer_hz: float = 1e7,
     tooth_deg: float = 6.0,
     k1_factor: float = 1.0,
@@ -93,7 +108,9 @@ def design_gains(
     The boundary layer is three times the speed noise of a tooth period (a timer tick over the
     period, `noise_rad_s` if given), k1 = `k1_factor` phi l1 (the sliding term doubles the
     speed-loop gain inside the layer and saturates outside), b_min `b_min_factor` times the
-    largest b.
+    largest b. The bandwidth nu (per rad of crank angle) is `bandwidth_per_rad` if given, else
+    scheduled on the signal-to-noise ratio `ripple_rad_s` / `noise_rad_s` of the record
+    (`scheduled_bandwidth`; `observe_batch` measures both from the tooth periods), else 1.5.
 
     !!! example
         ```python
@@ -115,6 +132,14 @@ def design_gains(
         tick = 1.0 / timer_hz
         noise_rad_s = w**2 * tick / np.sqrt(6.0) / np.deg2rad(tooth_deg)
     phi = 3.0 * np.maximum(noise_rad_s, 1e-3 * w * 1e-2)
+    if bandwidth_per_rad is None:
+        bandwidth_per_rad = (
+            1.5 if ripple_rad_s is None else scheduled_bandwidth(noise_rad_s, ripple_rad_s)
+        )
+    if not (np.isfinite(bandwidth_per_rad) and bandwidth_per_rad > 0):
+        raise ValueError(
+            f"design_gains: bandwidth_per_rad={bandwidth_per_rad!r} must be positive and finite."
+        )
     theta = jnp.linspace(-180.0, 180.0, 361)
     _, lever, _ = model.kinematics(theta)
     b_max = jnp.max(jnp.abs(model.piston_area * lever / model.inertia_at(lever[:, None])))

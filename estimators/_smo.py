@@ -48,13 +48,15 @@ class ToothInterval(eqx.Module):
 
 class ObserverTrace(eqx.Module):
     """Per tooth interval and substep [n, n_sub]: `theta_deg`, `omega`, `pressure` [n, n_sub,
-    n_cyl]; per interval [n]: `innovation` (rad/s), `ext_torque` (N m)."""
+    n_cyl]; per interval [n]: `innovation` (rad/s), `ext_torque` (N m), `speed_correction`
+    (rad/s, the jump T (l1 e + k1 sgn e) applied to omega: speed the model did not explain)."""
 
     theta_deg: Float[Array, "n sub"]
     omega: Float[Array, "n sub"]
     pressure: Float[Array, "n sub cyl"]
     innovation: Float[Array, " n"]
     ext_torque: Float[Array, " n"]
+    speed_correction: Float[Array, " n"]
 
 
 def _heun(model, theta, omega, p, xb, ext, h_deg):
@@ -165,7 +167,8 @@ class SlidingModeObserver(eqx.Module):
             s1, k2 = 0.0, jnp.zeros_like(k2)
         else:
             s1 = k1 * sgn
-        omega = omega + period * (l1 * e + s1)
+        d_omega = period * (l1 * e + s1)
+        omega = omega + d_omega
         dp = period * (l2 * e + k2 * sgn)
         p = jnp.maximum(p + dp, 0.05 * m.intake_pressure)
         # A pressure correction during combustion is heat the model has (not) released: move
@@ -181,7 +184,7 @@ class SlidingModeObserver(eqx.Module):
         # large transient is left to the pressure correction instead of winding it up.
         ext = state.ext_torque - period * inertia * l3 * jnp.clip(e, -phi, phi)
         omegas, ps = omegas.at[-1].set(omega), ps.at[-1].set(p)
-        out = (thetas, omegas, ps, e, ext)
+        out = (thetas, omegas, ps, e, ext, d_omega)
         return ObserverState(theta, omega, p, xb, ext), out
 
     def __call__(self, meas: ToothInterval, *, theta0_deg, state0: ObserverState | None = None):
@@ -192,8 +195,10 @@ class SlidingModeObserver(eqx.Module):
         if state0 is None:
             omega0 = jnp.deg2rad(meas.dtheta_deg[0]) / meas.period_s[0]
             state0 = self.init(theta0_deg, omega0)
-        _, (th, om, p, e, ext) = jax.lax.scan(lambda s, x: self.step(s, x), state0, meas)
-        return ObserverTrace(theta_deg=th, omega=om, pressure=p, innovation=e, ext_torque=ext)
+        _, (th, om, p, e, ext, dw) = jax.lax.scan(lambda s, x: self.step(s, x), state0, meas)
+        return ObserverTrace(
+            theta_deg=th, omega=om, pressure=p, innovation=e, ext_torque=ext, speed_correction=dw
+        )
 
 
 def open_loop_cycle(model: ObserverModel, omega):

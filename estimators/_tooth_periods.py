@@ -75,3 +75,33 @@ def tooth_intervals(tooth_times, *, pitch_error_deg=None):
         valid=jnp.ones(period.shape, bool),
     )
     return meas, float(cont[0]), cont
+
+
+def speed_noise(meas, *, nominal_deg=None):
+    """Noise of the per-tooth speed dtheta / T (rad/s) and its ripple (rad/s) from one record.
+
+    Both edges of a period carry the timer's quantisation, the jitter and the residual pitch
+    errors, so the per-tooth speed noise is a difference of edge errors, n_j = c (eps_{j+1} -
+    eps_j); its third difference has 20 / 2 = 10 times the variance of n_j, and a smooth speed
+    contributes almost nothing to it. Robust: 1.4826 x the median absolute third difference
+    over sqrt(10), on runs of regular teeth (the gap excluded). The ripple is the peak-to-peak
+    of the per-tooth speed over the record's cycles, its median per 720 deg.
+
+    **Returns:** (noise_rad_s, ripple_rad_s), floats.
+    """
+    dth = np.asarray(meas.dtheta_deg, dtype=np.float64)
+    w = np.deg2rad(dth) / np.asarray(meas.period_s, dtype=np.float64)
+    nominal = np.median(dth) if nominal_deg is None else nominal_deg
+    regular = np.abs(dth - nominal) < 0.5 * nominal
+    d3 = np.diff(w, 3)
+    ok = regular[3:] & regular[2:-1] & regular[1:-2] & regular[:-3]
+    d3 = d3[ok] if ok.any() else d3
+    noise = 1.4826 * np.median(np.abs(d3 - np.median(d3))) / np.sqrt(10.0)
+    per_cycle = max(int(round(720.0 / nominal)), 1)
+    n_full = w.size // per_cycle
+    if n_full >= 1:
+        cyc = w[: n_full * per_cycle].reshape(n_full, per_cycle)
+        ripple = float(np.median(np.ptp(cyc, axis=1)))
+    else:
+        ripple = float(np.ptp(w))
+    return float(noise), ripple

@@ -127,8 +127,25 @@ def test_detects_the_misfire(case):
     spec, res, tt, wiebe, obs = case
     valid = np.asarray(obs.valid)
     np.testing.assert_array_equal(np.asarray(obs.misfire)[valid], np.asarray(res.misfire)[valid])
+    # The heat release of the estimated pressure drops, and the energy balance (heat release
+    # plus the speed the model did not explain) takes the rest: about zero for the misfire.
     frac = np.asarray(obs.heat_release_fraction)
-    assert np.all(frac[:, 3, 0] < 0.45) and np.all(np.abs(frac[:, 1:3, 0] - 1) < 0.25)
+    assert np.all(frac[:, 3, 0] < 0.6) and np.all(np.abs(frac[:, 1:3, 0] - 1) < 0.25)
+    energy = np.asarray(obs.energy_fraction)
+    assert np.all(energy[:, 3, 0] < 0.3) and np.all(np.abs(energy[:, 1:3, 0] - 1) < 0.25), energy
+
+
+def test_scheduled_bandwidth_follows_the_noise():
+    lo = estimators.scheduled_bandwidth(0.01, 5.0)
+    hi = estimators.scheduled_bandwidth(0.5, 2.0)
+    assert lo == 1.5 and 0.15 <= hi < 0.3
+    spec = je.presets.get("si-1cyl")
+    w = je.Wiebe(start_deg=-10.0, duration_deg=50.0, m=2.0, energy_j=900.0)
+    model = estimators.observer_model(spec, intake_pressure=0.8e5, wiebe=w)
+    g = estimators.design_gains(model, 3000.0, noise_rad_s=0.5, ripple_rad_s=2.0)
+    assert float(g.bandwidth_per_rad) == hi
+    with pytest.raises(ValueError, match="bandwidth_per_rad"):
+        estimators.design_gains(model, 3000.0, bandwidth_per_rad=-1.0)
 
 
 def test_stability_conditions_name_the_stroke(case):
