@@ -201,9 +201,11 @@ class ObserverModel(eqx.Module):
         return a, b
 
 
-# Calibrated once during development (scipy least squares; that script is not in the repo): the
-# open-loop model with each cycle's true Wiebe against si-1cyl simulations at 800-6000 rpm x
-# 0.35/0.6/0.95 bar (seed 5), relative pressure error over IVC..EVO: 1.2 % RMS, 3.2 % max.
+# Calibrated on design points by benchmarks/observer_calibrate.py --part model (scipy least
+# squares): the open-loop model with each cycle's true Wiebe against si-1cyl simulations at
+# 800-6000 rpm x 0.35/0.6/0.95 bar (seed 5), relative pressure error over IVC..EVO: 1.2 % RMS,
+# 3.4 % max with these values; the script's refit (1.371, 1.242, 0.874, 1.160, 1.283) gives
+# 1.19 % / 3.1 % (benchmarks/results/observer_calibrate.json), so they are kept.
 CALIBRATION = dict(
     gamma=(1.372, 1.246), energy_factor=0.872, ivc_pressure_ratio=1.160, heat_transfer_scale=1.255
 )

@@ -5,6 +5,7 @@ from ._identify_crank import CrankReport, identify_crank
 from ._identify_wiebe import WiebeFit, identify_wiebe
 from ._lolimot import LolimotReport, fine_tune_lolimot, lolimot
 from ._tdnn import TDNNFit, fit_tdnn, least_squares_tdnn, peak_weighted_loss, tdnn_loss
+from ._tdnn_self import self_supervised_tdnn
 from ._tdnn_sim import batch_records, self_supervised_loss, simulated_batches
 from ._train import TrainReport, minibatch, train
 
@@ -26,6 +27,7 @@ __all__ = [
     "minibatch",
     "peak_weighted_loss",
     "self_supervised_loss",
+    "self_supervised_tdnn",
     "simulated_batches",
     "tdnn_loss",
     "train",
