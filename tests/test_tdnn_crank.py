@@ -72,3 +72,31 @@ def test_simulated_batches_trace_and_hold_pressure():
     assert b["x"].shape == (2, 359 + 180) and b["y"].shape == (2, 180)
     assert np.all(np.isfinite(np.asarray(b["x"])))
     assert 150 < float(jnp.mean(b["x"])) < 330 and float(jnp.max(b["y"])) > 20e5
+
+
+def test_self_supervised_least_squares_learns_pressure_from_a_rigid_crank():
+    """Speed made by a rigid crank from a known pressure (energy balance integrated exactly):
+    the exact least squares of `fit.self_supervised_tdnn` finds a pressure close to it."""
+    from fit import self_supervised_tdnn
+    from fit._tdnn_self import _crank_constants, _lever
+
+    spec = je.presets.get("changfa-186f")
+    g, area, j_rigid, p_cc = _crank_constants(spec)
+    deg = 1.5  # per sample
+    a = np.arange(0.0, 720.0 * 40, deg) - 360.0
+    own = a - 720.0 * np.floor((a + 360.0) / 720.0)
+    p = 1e5 + 40e5 * np.exp(-0.5 * ((own - 8.0) / 25.0) ** 2)  # Pa, a smooth peak after TDC
+    dx = _lever(spec, a, 0.0)
+    torque = (p - p_cc) * area * dx
+    torque = torque - torque[: int(720 / deg)].mean()  # constant load balances the cycle
+    energy = 0.5 * j_rigid * 250.0**2 + np.cumsum(torque) * np.deg2rad(deg)
+    omega = np.sqrt(2.0 * energy / (j_rigid + float(g.reciprocating_mass) * dx**2))
+    n = a.size // 2
+    model, info = self_supervised_tdnn(
+        spec, [(omega[:n], a[:n])], 480, val_records=[(omega[n:], a[n:])]
+    )
+    assert info["val_energy_residual"] < 1e-3
+    pred = np.asarray(model(jnp.asarray(omega[n:])))
+    true = p[n:][model.offset : model.offset + pred.size]
+    r2 = 1 - np.sum((pred - true) ** 2) / np.sum((true - true.mean()) ** 2)
+    assert r2 > 0.999
