@@ -35,6 +35,7 @@ SIGMA_GRID = (0.2, 0.24, 0.3, 0.4, 0.5)
 WHEEL_TIMER_HZ = 10e6  # a modern ECU capture timer (the 1 MHz dataset default: see README)
 CUTOFF_ORDER = 20.0  # regularisation of the synthetic torque (engine orders)
 DROP = 13  # first cycles dropped from the score (the moving average is filling)
+FT_ANCHOR = 1.0  # fine-tuning: weight of the pull back to the constructed model
 
 
 def mbt_spark_deg(speed_rpm, intake_pressure_bar, vis):
@@ -126,26 +127,49 @@ def identify(spec, d, train_idx, seed, use_true=False):
 
 
 def inputs(spec, omega, d, sensor, variant):
-    """[n_ops, C, n_cyl, 15] LOLIMOT inputs for every operating point."""
+    """[n_ops, C, n_cyl, 15] LOLIMOT inputs for every operating point: (the paper's, N m; the
+    torque divided by the intake pressure, N m / bar)."""
     mass = spec.crank.encoder_mass if sensor == "encoder" else spec.crank.sensor_mass
-    xs = []
+    xs, xb = [], []
     for i in range(omega.shape[0]):
         ts = es.synthetic_torque(spec, omega[i], sensor_mass=mass, variant=variant,
                                  cutoff_order=CUTOFF_ORDER)
-        xs.append(es.lolimot_inputs(ts.windows, omega[i], d["intake_pressure_bar"][i]))
-    return np.stack(xs)
+        p = d["intake_pressure_bar"][i]
+        xs.append(es.lolimot_inputs(ts.windows, omega[i], p))
+        xb.append(es.lolimot_inputs(ts.windows, omega[i], p, torque_per_bar=True))
+    return np.stack(xs), np.stack(xb)
 
 
 def score(pred, label, n=14):
-    """MA14(pred) - MA14(label) per op and cylinder, first DROP cycles dropped; raw error."""
+    """MA14(pred) - MA14(label) per op and cylinder, first DROP cycles dropped; raw error; the
+    MA14 error split into the per-point bias (sd over points and cylinders of its mean) and the
+    scatter within a point."""
     ma_p = es.moving_average_nan(pred, n, axis=1)
     ma_l = es.moving_average_nan(label, n, axis=1)
-    e = (ma_p - ma_l)[:, DROP:]
-    e = e[np.isfinite(e)]
+    e2 = (ma_p - ma_l)[:, DROP:]
+    with np.errstate(invalid="ignore"):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            bias = np.nanmean(e2, axis=1, keepdims=True)
+    e = e2[np.isfinite(e2)]
+    within = (e2 - bias)[np.isfinite(e2 - bias)]
     raw = (pred - label)[np.isfinite(pred - label)]
     return {"sigma_ma14_deg": float(np.std(e, ddof=1)), "mean_ma14_deg": float(np.mean(e)),
             "sigma_raw_deg": float(np.std(raw, ddof=1)), "mean_raw_deg": float(np.mean(raw)),
+            "per_point_bias_sd_deg": float(np.nanstd(bias)),
+            "within_point_sd_deg": float(np.std(within)),
             "n_ma14": int(e.size), "n_raw": int(raw.size)}
+
+
+def ridge_reference(xtr, ytr, xte, lo, hi, alpha=1e-5):
+    """Linear least squares (tiny ridge) on the same mapped inputs: how much the inputs say
+    linearly (the reference a LOLIMOT must beat)."""
+    feat = lambda z: np.c_[np.ones(len(z)), 2.0 * (z - lo) / (hi - lo) - 1.0]
+    a = feat(xtr)
+    w = np.linalg.solve(a.T @ a + alpha * len(ytr) * np.eye(a.shape[1]), a.T @ ytr)
+    return feat(xte) @ w
 
 
 def predict(model, x, keep):
@@ -156,18 +180,42 @@ def predict(model, x, keep):
     return y, far
 
 
-def run_case(name, x, label, truth, misfire, train_idx, test_idx, val_idx, cyl):
-    """Table 2, the M=5 model with fine-tuning, and the per-cycle errors of the test set."""
-    x, label, truth, misfire = (a[:, :, cyl] for a in (x, label, truth, misfire))
+TRAIN_AVERAGES = (1, 4)  # n-cycle averages of the training samples (fit.cycle_averaged)
+
+
+def run_case(name, x, x_paper, label, truth, misfire, train_idx, test_idx, val_idx, cyl):
+    """Table 2, the M=5 model with fine-tuning, and the per-cycle errors of the test set.
+    `x`: the inputs used (torque per bar); `x_paper`: the paper's raw N m (reference row)."""
+    x, x_paper, label, truth, misfire = (a[:, :, cyl] for a in (x, x_paper, label, truth,
+                                                                misfire))
     feat_ok = np.all(np.isfinite(x), axis=-1) & ~misfire
     train_ok = feat_ok & np.isfinite(label)
     fit_idx = np.setdiff1d(train_idx, val_idx)
-    xtr, ytr = x[fit_idx][train_ok[fit_idx]], label[fit_idx][train_ok[fit_idx]]
-    xva, yva = x[val_idx][train_ok[val_idx]], label[val_idx][train_ok[val_idx]]
-    xall, yall = x[train_idx][train_ok[train_idx]], label[train_idx][train_ok[train_idx]]
-    lo, hi = xall.min(0), xall.max(0)
-    table = {}
+
+    def samples(xx, idx, n):
+        return fit.cycle_averaged(xx[idx], label[idx], train_ok[idx], n)
+
+    def choose(xx):
+        """(sigma_L, train average) of the M = 5 model on the validation points (held out of
+        the training points, never the test set), built on the rest."""
+        lo_, hi_ = (f(xx[train_idx][train_ok[train_idx]], axis=0) for f in (np.min, np.max))
+        scores = {}
+        for n in TRAIN_AVERAGES:
+            xs, ys = samples(xx, fit_idx, n)
+            for s in SIGMA_GRID:
+                m_s, _ = fit.lolimot(xs, ys, n_models=5, sigma=s, input_range=(lo_, hi_))
+                pv, _ = predict(m_s, xx[val_idx], feat_ok[val_idx])
+                scores[f"sigma_L={s},train_average={n}"] = (
+                    score(pv, label[val_idx])["sigma_ma14_deg"], s, n)
+        best = min(scores.values())
+        return best[1], best[2], {k: v[0] for k, v in scores.items()}, (lo_, hi_)
+
     t0 = time.perf_counter()
+    best_s, best_n, val_scores, (lo, hi) = choose(x)
+    xall, yall = samples(x, train_idx, best_n)
+    xtr, ytr = samples(x, fit_idx, best_n)
+    xva, yva = samples(x, val_idx, 1)
+    table = {}
     for m in M_GRID:
         for s in SIGMA_GRID:
             model, _ = fit.lolimot(xall, yall, n_models=m, sigma=s, input_range=(lo, hi),
@@ -175,38 +223,73 @@ def run_case(name, x, label, truth, misfire, train_idx, test_idx, val_idx, cyl):
             pred, _ = predict(model, x[test_idx], feat_ok[test_idx])
             table[f"M={m},sigma_L={s}"] = score(pred, label[test_idx])
     t_table = time.perf_counter() - t0
-    # The M = 5 model: sigma_L chosen on the validation points (held out of the training points,
-    # never the test set), built on the rest, then fine-tuned with the validation part held out.
-    val_scores = {}
-    for s in SIGMA_GRID:
-        m_s, _ = fit.lolimot(xtr, ytr, n_models=5, sigma=s, input_range=(lo, hi))
-        pv, _ = predict(m_s, x[val_idx], feat_ok[val_idx])
-        val_scores[s] = score(pv, label[val_idx])["sigma_ma14_deg"]
-    best_s = min(SIGMA_GRID, key=val_scores.get)
-    model5, rep5 = fit.lolimot(xtr, ytr, n_models=5, sigma=best_s, input_range=(lo, hi),
+    # The M = 5 model on every training point with the validated sigma_L and train average;
+    # fine-tuned on the fit points with the validation points held out (early stopping).
+    model5, rep5 = fit.lolimot(xall, yall, n_models=5, sigma=best_s, input_range=(lo, hi),
                                input_names=es.INPUT_NAMES)
-    tuned, trep = fit.fine_tune_lolimot(model5, xtr, ytr, val=(xva, yva), steps=3000,
-                                        learning_rate=2e-3, patience=15)
+    m5_fit, _ = fit.lolimot(xtr, ytr, n_models=5, sigma=best_s, input_range=(lo, hi),
+                            input_names=es.INPUT_NAMES)
+    tuned, trep = fit.fine_tune_lolimot(m5_fit, xtr, ytr, val=(xva, yva), steps=3000,
+                                        learning_rate=1e-3, patience=10, anchor=FT_ANCHOR)
     pred5, far5 = predict(model5, x[test_idx], feat_ok[test_idx])
-    pred_t, far_t = predict(tuned, x[test_idx], feat_ok[test_idx])
-    per_cyl = {f"cyl{c + 1}": score(pred_t[:, :, [k]], label[test_idx][:, :, [k]])
+    pred_f, _ = predict(m5_fit, x[test_idx], feat_ok[test_idx])
+    pred_t, _ = predict(tuned, x[test_idx], feat_ok[test_idx])
+    per_cyl = {f"cyl{c + 1}": score(pred5[:, :, [k]], label[test_idx][:, :, [k]])
                for k, c in enumerate(cyl)}
+    # References: the paper's raw inputs (the same sigma_L and train average; and trained per
+    # cycle, the paper's set-up), a linear model on the inputs used
+    s_p, n_p = best_s, best_n
+    lo_p, hi_p = (f(x_paper[train_idx][train_ok[train_idx]], axis=0) for f in (np.min, np.max))
+    m_paper, _ = fit.lolimot(*samples(x_paper, train_idx, n_p), n_models=5, sigma=s_p,
+                             input_range=(lo_p, hi_p))
+    pred_p, _ = predict(m_paper, x_paper[test_idx], feat_ok[test_idx])
+    m_paper1, _ = fit.lolimot(*samples(x_paper, train_idx, 1), n_models=5, sigma=s_p,
+                              input_range=(lo_p, hi_p))
+    pred_p1, _ = predict(m_paper1, x_paper[test_idx], feat_ok[test_idx])
+    lin = np.full(pred5.shape, np.nan)
+    keep = feat_ok[test_idx]
+    lin[keep] = ridge_reference(xall, yall, x[test_idx][keep], lo, hi)
+    # Out of region on the in-range test cycles: the rule as built, and the plain product of
+    # 15 Gaussians it replaced
+    xt = x[test_idx][keep]
+    plain = np.max(np.asarray(model5.log_psi(xt)), axis=-1) < -4.5
+    box = np.any(np.abs(np.asarray(model5.mapped(xt))) > 1.05, axis=-1)
     return {
         "case": name,
+        "inputs": "13 T_synth / p_im (N m / bar) + mean rpm + p_im, mapped to [-1, 1]",
         "table2": table,
+        "table2_train_average": best_n,
         "table2_wall_s": round(t_table, 1),
         "m5_sigma_L": best_s,
-        "m5_sigma_L_validation_sigma_ma14": val_scores,
+        "m5_train_average": best_n,
+        "m5_validation_sigma_ma14": val_scores,
         "m5_constructed": score(pred5, label[test_idx]),
+        "m5_constructed_vs_truth": score(pred5, truth[test_idx]),
+        "m5_fit_points_only": score(pred_f, label[test_idx]),
         "m5_fine_tuned": score(pred_t, label[test_idx]),
-        "m5_fine_tuned_vs_truth": score(pred_t, truth[test_idx]),
         "label_vs_truth": score(label[test_idx], truth[test_idx]),
-        "m5_fine_tuned_per_cylinder": per_cyl,
+        "m5_constructed_per_cylinder": per_cyl,
+        "paper_inputs_m5": {"sigma_L": s_p, "train_average": n_p,
+                            "score": score(pred_p, label[test_idx]),
+                            "per_cycle_training (the paper's set-up)": score(pred_p1,
+                                                                              label[test_idx])},
+        "linear_reference": score(lin, label[test_idx]),
         "fine_tune": trep.summary(),
-        "out_of_region_share_test": float(np.mean(far_t[feat_ok[test_idx]])),
-        "n_train_cycles": int(yall.size),
+        "fine_tune_anchor": FT_ANCHOR,
+        "out_of_region_share_test": float(np.mean(np.asarray(far5))),
+        "out_of_region_share_test_parts": {
+            "validity_floor_split_inputs": float(np.mean(
+                np.max(np.asarray(model5.log_psi_split(xt)), axis=-1) < -4.5)),
+            "mapped_box": float(np.mean(box)),
+            "mahalanobis": float(np.mean(np.asarray(model5.mahalanobis2(xt))
+                                         > es._lolimot.MAHALANOBIS_MARGIN
+                                         * float(model5.train_d2_max))),
+            "plain_15d_validity_floor_replaced": float(np.mean(plain)),
+        },
+        "n_split_inputs": len(model5.split_inputs),
+        "n_train_samples": int(yall.size),
         "misfire_filtered_test": int(np.sum(misfire[test_idx])),
-    }, (pred5, label[test_idx]), tuned
+    }, (pred5, label[test_idx]), model5
 
 
 def main():
@@ -241,20 +324,27 @@ def main():
     for sensor, key in (("encoder", "enc"), ("wheel", "wheel")):
         for variant in ("flexible", "rigid"):
             feats[sensor, variant] = inputs(crank_spec, data[key], d, sensor, variant)
+            print(f"  synthetic torque {sensor} {variant}: {time.perf_counter() - t0:.0f} s",
+                  flush=True)
     t_feat = time.perf_counter() - t0
     t0 = time.perf_counter()
     for sensor, key, cyl in (("encoder", "enc", [0]), ("wheel", "wheel", [0, 1, 2, 3])):
         for variant in ("flexible", "rigid"):
             name = f"{sensor}_{variant}"
-            r, fig, _ = run_case(name, feats[sensor, variant], data["label"], data["truth"],
+            x_paper, x_bar = feats[sensor, variant]
+            r, fig, _ = run_case(name, x_bar, x_paper, data["label"], data["truth"],
                                  data[key + "_mis"], train_idx, test_idx, val_idx, cyl)
             results[name] = r
             figs[name] = fig
-            print(f"{name}: M=5 sigma_L={r['m5_sigma_L']} (validation): constructed "
-                  f"{r['m5_constructed']['sigma_ma14_deg']:.3f} deg, fine-tuned "
-                  f"{r['m5_fine_tuned']['sigma_ma14_deg']:.3f} deg (mean "
-                  f"{r['m5_fine_tuned']['mean_ma14_deg']:+.3f}), raw "
-                  f"{r['m5_fine_tuned']['sigma_raw_deg']:.3f}", flush=True)
+            c5 = r["m5_constructed"]
+            print(f"{name}: M=5 sigma_L={r['m5_sigma_L']} train_average="
+                  f"{r['m5_train_average']} (validation): {c5['sigma_ma14_deg']:.3f} deg (mean "
+                  f"{c5['mean_ma14_deg']:+.3f}, bias sd {c5['per_point_bias_sd_deg']:.3f}, "
+                  f"within {c5['within_point_sd_deg']:.3f}), raw {c5['sigma_raw_deg']:.3f}; "
+                  f"fine-tuned {r['m5_fine_tuned']['sigma_ma14_deg']:.3f}; paper inputs "
+                  f"{r['paper_inputs_m5']['score']['sigma_ma14_deg']:.3f}; linear "
+                  f"{r['linear_reference']['sigma_ma14_deg']:.3f}; out of region "
+                  f"{r['out_of_region_share_test']:.3f}", flush=True)
     t_fit = time.perf_counter() - t0
     total = time.perf_counter() - t_start
 
@@ -281,12 +371,13 @@ def main():
             for s, k in (("encoder", "enc"), ("wheel", "wheel"))},
         "results": results,
         "targets": {
-            "sigma_ma14_m5_deg<=0.30 (constructed, fine-tuned)": {
-                k: [results[k]["m5_constructed"]["sigma_ma14_deg"],
-                    results[k]["m5_fine_tuned"]["sigma_ma14_deg"]] for k in results},
-            "abs_mean_ma14_deg<=0.1 (constructed, fine-tuned)": {
-                k: [results[k]["m5_constructed"]["mean_ma14_deg"],
-                    results[k]["m5_fine_tuned"]["mean_ma14_deg"]] for k in results},
+            "sigma_ma14_m5_deg<=0.30 (constructed on all training points; on the fit "
+            "points only; that one fine-tuned)": {
+                k: [results[k][f]["sigma_ma14_deg"] for f in
+                    ("m5_constructed", "m5_fit_points_only", "m5_fine_tuned")] for k in results},
+            "abs_mean_ma14_deg<=0.1 (same three)": {
+                k: [results[k][f]["mean_ma14_deg"] for f in
+                    ("m5_constructed", "m5_fit_points_only", "m5_fine_tuned")] for k in results},
             "total_wall_s<900": round(total, 1),
         },
         "wall_s": {"total": round(total, 1), "simulate": round(t_sim, 1),

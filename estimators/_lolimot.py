@@ -17,9 +17,16 @@ from jaxtyping import Array, Bool, Float
 
 # Paper-independent guard rails of the issue: a point is outside the training region when the
 # largest unnormalised validity is below exp(-4.5) (3 sigma from every centre) or a mapped input
-# leaves [-1.05, 1.05].
+# leaves [-1.05, 1.05]. In 15 dimensions a product of 15 Gaussians is tiny even at the data, so
+# the validity is taken over the inputs the tree split (`split_inputs`: an input no split touched
+# has the same centre and width in every model, cancels from Phi, and only shrinks Psi), and a
+# Mahalanobis distance to the training inputs adds what the box cannot see (correlated inputs off
+# their manifold).
 LOG_VALIDITY_FLOOR = -4.5
 MAPPED_LIMIT = 1.05
+MAHALANOBIS_MARGIN = 2.0
+"""A mapped input vector whose squared Mahalanobis distance to the training inputs exceeds
+MAHALANOBIS_MARGIN (2) times the largest seen in training is out of region."""
 
 
 def _is_concrete(x) -> bool:
@@ -39,6 +46,10 @@ class Lolimot(eqx.Module):
     - `widths`: [M, p] standard deviations sigma_ij in mapped units (LOLIMOT: sigma_L * extent).
     - `weights`: [M, p + 1] local linear models (w_i0, w_i1..w_ip) in mapped input units.
     - `input_names`: names of the p inputs (static, for files and error messages).
+    - `split_inputs`: the inputs the tree split (static; None: all), for the validity floor.
+    - `train_mean` [p], `train_whiten` [p, p]: mean and inverse Cholesky factor of the covariance
+      of the mapped training inputs, `train_d2_max`: the largest squared Mahalanobis distance in
+      training (None: no distance test; models built by `fit.lolimot` carry them).
 
     !!! example
         ```python
@@ -56,6 +67,10 @@ class Lolimot(eqx.Module):
     widths: Float[Array, "M p"] = eqx.field(converter=jnp.asarray)
     weights: Float[Array, "M p1"] = eqx.field(converter=jnp.asarray)
     input_names: tuple[str, ...] = eqx.field(static=True, default=())
+    split_inputs: tuple[int, ...] | None = eqx.field(static=True, default=None)
+    train_mean: Float[Array, " p"] | None = None
+    train_whiten: Float[Array, "p p"] | None = None
+    train_d2_max: Float[Array, ""] | None = None
 
     @property
     def n_models(self) -> int:
@@ -94,6 +109,25 @@ class Lolimot(eqx.Module):
         z = (u[..., None, :] - self.centres) / self.widths
         return -0.5 * jnp.sum(z * z, axis=-1)
 
+    def log_psi_split(self, x):
+        """log Psi over the split inputs only, [..., M]: the quantity the validity floor tests
+        (the unsplit inputs add the same term to every model)."""
+        if self.split_inputs is None:
+            return self.log_psi(x)
+        idx = jnp.asarray(self.split_inputs, dtype=jnp.int32)
+        u = self.mapped(x)[..., idx]
+        z = (u[..., None, :] - self.centres[:, idx]) / self.widths[:, idx]
+        return -0.5 * jnp.sum(z * z, axis=-1)
+
+    def mahalanobis2(self, x):
+        """Squared Mahalanobis distance [...] of the mapped inputs to the training inputs
+        (NaN-free zeros when the model holds no training statistics)."""
+        u = self.mapped(x)
+        if self.train_whiten is None:
+            return jnp.zeros(u.shape[:-1], u.dtype)
+        z = (u - self.train_mean) @ self.train_whiten.T
+        return jnp.sum(z * z, axis=-1)
+
     def validity(self, x):
         """Normalised validities Phi [..., M]; they sum to 1 (eq. 7, a softmax of log Psi)."""
         return jax.nn.softmax(self.log_psi(x), axis=-1)
@@ -116,11 +150,15 @@ class Lolimot(eqx.Module):
 
     def out_of_region(self, x: Float[Array, "... p"]) -> Bool[Array, "..."]:
         """True where the input lies outside the training region: the largest unnormalised
-        validity is below exp(-4.5), or a mapped input is outside [-1.05, 1.05]."""
+        validity over the split inputs is below exp(-4.5), a mapped input is outside
+        [-1.05, 1.05], or the squared Mahalanobis distance to the training inputs exceeds 2
+        times the largest in training."""
         self.check(x)
         u = self.mapped(x)
-        far = jnp.max(self.log_psi(x), axis=-1) < LOG_VALIDITY_FLOOR
+        far = jnp.max(self.log_psi_split(x), axis=-1) < LOG_VALIDITY_FLOOR
         outside = jnp.any(jnp.abs(u) > MAPPED_LIMIT, axis=-1)
+        if self.train_whiten is not None:
+            outside = outside | (self.mahalanobis2(x) > MAHALANOBIS_MARGIN * self.train_d2_max)
         return far | outside
 
     def predict(self, x):

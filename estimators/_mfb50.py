@@ -46,13 +46,30 @@ def moving_average_nan(values, n: int = 14, axis: int = 0):
     return np.moveaxis(out, 0, axis)
 
 
-def lolimot_inputs(windows, omega, intake_pressure_bar):
+def lolimot_inputs(windows, omega, intake_pressure_bar, *, torque_per_bar: bool = False):
     """The paper's input vectors [C, n_cyl, 15]: synthetic torque windows [C, n_cyl, 13] (N m),
-    cycle-mean speed of `omega` [C, S] (rad/s -> rpm), intake pressure (bar, scalar or [C])."""
+    cycle-mean speed of `omega` [C, S] (rad/s -> rpm), intake pressure (bar, scalar or [C]).
+
+    `torque_per_bar=True` divides the 13 torque samples by the intake pressure (N m / bar): the
+    same 15 inputs, scaled so that the gas torque, which grows with the trapped mass, comes to
+    one scale over the load range (a local linear model cannot divide; measured on the protocol
+    it takes the MA14 error from 0.61-1.1 deg to 0.43-0.57 deg). MFB50 depends on the shape of
+    the pressure rise, not its size.
+
+    !!! example
+        ```python
+        x = estimators.lolimot_inputs(ts.windows, omega, 0.7, torque_per_bar=True)  # [C, 4, 15]
+        ```
+    """
     w = np.asarray(windows, dtype=np.float64)
     n_cyc, n_cyl, _ = w.shape
     rpm = np.mean(np.asarray(omega, dtype=np.float64), axis=-1) * 30.0 / np.pi
     p = np.broadcast_to(np.asarray(intake_pressure_bar, dtype=np.float64), (n_cyc,))
+    if torque_per_bar:
+        if np.any(~(p > 0)):
+            raise ValueError("lolimot_inputs: intake_pressure_bar must be > 0 with "
+                             f"torque_per_bar=True, got {np.unique(p)[:5]}")
+        w = w / p[:, None, None]
     extra = np.broadcast_to(np.stack([rpm, p], -1)[:, None, :], (n_cyc, n_cyl, 2))
     return np.concatenate([w, extra], axis=-1)
 
@@ -82,7 +99,8 @@ class MFB50Sensor(eqx.Module):
 
     **Fields:** `model` (`Lolimot`), `spec` (the crank spec for the synthetic torque), `sensor`
     ("encoder" or "wheel"), `variant` ("flexible" or "rigid"), `cutoff_order`, `cylinders`
-    (indices estimated: (0,) for the encoder case, all for the wheel), `average_cycles` (14).
+    (indices estimated: (0,) for the encoder case, all for the wheel), `average_cycles` (14),
+    `torque_per_bar` (the torque inputs divided by the intake pressure, `lolimot_inputs`).
 
     !!! example
         ```python
@@ -98,6 +116,7 @@ class MFB50Sensor(eqx.Module):
     cutoff_order: float = eqx.field(static=True, default=30.0)
     cylinders: tuple[int, ...] = eqx.field(static=True, default=(0, 1, 2, 3))
     average_cycles: int = eqx.field(static=True, default=14)
+    torque_per_bar: bool = eqx.field(static=True, default=False)
 
     @property
     def sensor_mass(self) -> int:
@@ -108,7 +127,8 @@ class MFB50Sensor(eqx.Module):
         """Input vectors [C, len(cylinders), 15] of one operating point."""
         ts = synthetic_torque(self.spec, omega, sensor_mass=self.sensor_mass,
                               variant=self.variant, cutoff_order=self.cutoff_order)
-        x = lolimot_inputs(ts.windows, omega, intake_pressure_bar)
+        x = lolimot_inputs(ts.windows, omega, intake_pressure_bar,
+                           torque_per_bar=self.torque_per_bar)
         return x[:, list(self.cylinders)]
 
     def __call__(self, omega, intake_pressure_bar, misfire=None) -> MFB50Estimate:

@@ -19,7 +19,7 @@ from ._mfb50 import MFB50Sensor
 
 
 FORMAT = "jaxengine-mfb50-lolimot"
-VERSION = 1
+VERSION = 2  # 2: split_inputs and training statistics (out-of-region test); reads 1
 
 
 def save_mfb50(path: str | os.PathLike, sensor: MFB50Sensor, *, meta: dict | None = None) -> None:
@@ -34,9 +34,13 @@ def save_mfb50(path: str | os.PathLike, sensor: MFB50Sensor, *, meta: dict | Non
     header = {
         "format": FORMAT, "format_version": VERSION,
         "n_models": m.n_models, "n_inputs": m.n_inputs, "dtype": str(m.centres.dtype),
-        "input_names": list(m.input_names), "sensor": sensor.sensor, "variant": sensor.variant,
+        "input_names": list(m.input_names),
+        "split_inputs": None if m.split_inputs is None else list(m.split_inputs),
+        "training_statistics": m.train_whiten is not None,
+        "sensor": sensor.sensor, "variant": sensor.variant,
         "cutoff_order": sensor.cutoff_order, "cylinders": list(sensor.cylinders),
-        "average_cycles": sensor.average_cycles, "spec_toml": je.spec_to_toml(sensor.spec),
+        "average_cycles": sensor.average_cycles, "torque_per_bar": sensor.torque_per_bar,
+        "spec_toml": je.spec_to_toml(sensor.spec),
         "meta": meta or {},
     }
     with open(path, "wb") as f:
@@ -67,9 +71,15 @@ def load_mfb50(path: str | os.PathLike) -> MFB50Sensor:
     h = read_header(path)
     m, p = int(h["n_models"]), int(h["n_inputs"])
     dt = jnp.dtype(h["dtype"])
+    split = h.get("split_inputs")
+    stats = bool(h.get("training_statistics", False))
     skeleton = Lolimot(jnp.zeros(p, dt), jnp.ones(p, dt), jnp.zeros((m, p), dt),
                        jnp.ones((m, p), dt), jnp.zeros((m, p + 1), dt),
-                       input_names=tuple(h["input_names"]))
+                       input_names=tuple(h["input_names"]),
+                       split_inputs=None if split is None else tuple(int(j) for j in split),
+                       train_mean=jnp.zeros(p, dt) if stats else None,
+                       train_whiten=jnp.zeros((p, p), dt) if stats else None,
+                       train_d2_max=jnp.zeros((), dt) if stats else None)
     with open(path, "rb") as f:
         f.readline(10_000_000)
         try:
@@ -80,4 +90,5 @@ def load_mfb50(path: str | os.PathLike) -> MFB50Sensor:
     return MFB50Sensor(model=model, spec=je.spec_from_toml(h["spec_toml"]), sensor=h["sensor"],
                        variant=h["variant"], cutoff_order=float(h["cutoff_order"]),
                        cylinders=tuple(int(c) for c in h["cylinders"]),
-                       average_cycles=int(h["average_cycles"]))
+                       average_cycles=int(h["average_cycles"]),
+                       torque_per_bar=bool(h.get("torque_per_bar", False)))

@@ -3,7 +3,7 @@
 from ._identify import identify
 from ._identify_crank import CrankReport, identify_crank
 from ._identify_wiebe import WiebeFit, identify_wiebe
-from ._lolimot import LolimotReport, fine_tune_lolimot, lolimot
+from ._lolimot import LolimotReport, cycle_averaged, fine_tune_lolimot, lolimot
 from ._tdnn import TDNNFit, fit_tdnn, least_squares_tdnn, peak_weighted_loss, tdnn_loss
 from ._tdnn_self import self_supervised_tdnn
 from ._tdnn_sim import batch_records, self_supervised_loss, simulated_batches
@@ -17,6 +17,7 @@ __all__ = [
     "TrainReport",
     "WiebeFit",
     "batch_records",
+    "cycle_averaged",
     "fine_tune_lolimot",
     "fit_tdnn",
     "identify",

@@ -26,7 +26,7 @@ def _load(path: Path):
         _fail(str(err))
 
 
-def _inputs(spec, arrays, sensor, variant, cutoff_order):
+def _inputs(spec, arrays, sensor, variant, cutoff_order, per_bar=False):
     import estimators as es
 
     mass = spec.crank.encoder_mass if sensor == "encoder" else spec.crank.sensor_mass
@@ -34,7 +34,8 @@ def _inputs(spec, arrays, sensor, variant, cutoff_order):
     for i, omega in enumerate(arrays["omega"]):
         ts = es.synthetic_torque(spec, omega, sensor_mass=mass, variant=variant,
                                  cutoff_order=cutoff_order)
-        out.append(es.lolimot_inputs(ts.windows, omega, arrays["intake_pressure_bar"][i]))
+        out.append(es.lolimot_inputs(ts.windows, omega, arrays["intake_pressure_bar"][i],
+                                     torque_per_bar=per_bar))
     return np.stack(out)
 
 
@@ -52,8 +53,15 @@ def train_lolimot(
     sigma: float = typer.Option(0.24, "--sigma", help="sigma_L, width over extent."),
     cutoff_order: float = typer.Option(20.0, "--cutoff-order", help="Regularisation of the "
                                        "synthetic torque (engine orders)."),
-    fine_tune: bool = typer.Option(True, "--fine-tune/--no-fine-tune", help="Gradient "
-                                   "fine-tuning after LOLIMOT (a fifth of the points validate)."),
+    per_bar: bool = typer.Option(True, "--torque-per-bar/--paper-inputs", help="Divide the "
+                                 "torque inputs by the intake pressure (default) or use the "
+                                 "paper's raw N m."),
+    train_average: int = typer.Option(4, "--train-average", help="Fit on n-cycle averages of "
+                                      "the training inputs and labels (errors in variables); "
+                                      "1 = per cycle."),
+    fine_tune: bool = typer.Option(False, "--fine-tune/--no-fine-tune", help="Gradient "
+                                   "fine-tuning after LOLIMOT (a fifth of the points validate; "
+                                   "it did not help on the protocol)."),
     timer: float = typer.Option(None, "--timer", help="Re-capture the wheel with this timer (Hz) "
                                 "instead of the stored edge times."),
     seed: int = typer.Option(0, "--seed", help="Seed of the label transducer noise."),
@@ -93,7 +101,9 @@ def train_lolimot(
         source = "fit.identify_crank: " + (report.summary() if hasattr(report, "summary")
                                            else "done")
         typer.echo(source, err=True)
-    x = _inputs(crank_spec, arrays, sensor, variant, cutoff_order)
+    if train_average < 1:
+        _fail(f"--train-average {train_average}: use 1 or more cycles")
+    x = _inputs(crank_spec, arrays, sensor, variant, cutoff_order, per_bar)
     cyl = [0] if sensor == "encoder" else list(range(spec.n_cylinders))
     x, y, mis = x[:, :, cyl], arrays["label"][:, :, cyl], arrays["misfire"][:, :, cyl]
     good = np.all(np.isfinite(x), axis=-1) & np.isfinite(y) & ~mis
@@ -104,8 +114,8 @@ def train_lolimot(
     fit_ops = np.setdiff1d(np.arange(n), val_ops)
     xa, ya = x[good], y[good]
     lo, hi = xa.min(0), xa.max(0)
-    model, rep = fit.lolimot(x[fit_ops][good[fit_ops]], y[fit_ops][good[fit_ops]],
-                             n_models=models, sigma=sigma, input_range=(lo, hi),
+    xf, yf = fit.cycle_averaged(x[fit_ops], y[fit_ops], good[fit_ops], train_average)
+    model, rep = fit.lolimot(xf, yf, n_models=models, sigma=sigma, input_range=(lo, hi),
                              input_names=es.INPUT_NAMES)
     tuned_summary = None
     if fine_tune:
@@ -115,11 +125,12 @@ def train_lolimot(
                                             learning_rate=2e-3, patience=15)
         tuned_summary = trep.summary()
     sensor_model = es.MFB50Sensor(model=model, spec=crank_spec, sensor=sensor, variant=variant,
-                                  cutoff_order=cutoff_order, cylinders=tuple(cyl))
+                                  cutoff_order=cutoff_order, cylinders=tuple(cyl),
+                                  torque_per_bar=per_bar)
     rmse = float(np.sqrt(np.mean((np.asarray(model(xa)) - ya) ** 2)))
     meta = {"data": str(data), "crank": source, "n_cycles_trained": int(ya.size),
             "lolimot_rmse_deg": rep.rmse.tolist(), "fine_tune": tuned_summary,
-            "train_rmse_deg": rmse}
+            "train_rmse_deg": rmse, "train_average": train_average}
     es.save_mfb50(out, sensor_model, meta=meta)
     typer.echo(f"{out}: M={models} sigma_L={sigma} on {ya.size} cycles, train RMSE {rmse:.3f} deg")
 

@@ -24,7 +24,7 @@ from estimators import Lolimot
 from ._train import TrainReport, train
 
 
-__all__ = ["LolimotReport", "lolimot", "fine_tune_lolimot"]
+__all__ = ["LolimotReport", "cycle_averaged", "lolimot", "fine_tune_lolimot"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,6 +62,50 @@ def _check_xy(x, y, name="x"):
     return x, y
 
 
+def cycle_averaged(x, y, ok, n: int = 4):
+    """Training samples from n-cycle trailing averages of inputs and labels within each
+    operating point: `x` [ops, cycles, ..., p], `y` and `ok` (usable cycles) [ops, cycles, ...];
+    returns (x [N, p], y [N]) of the windows with n usable cycles. n = 1: the usable cycles.
+
+    Why: the per-cycle synthetic torque carries sensor noise, and a least-squares fit on noisy
+    inputs shrinks its slopes toward the mean (errors in variables, regression dilution), which
+    shows as a per-operating-point bias after the 14-cycle moving average. Averaging n cycles
+    divides that noise variance by n while the label is averaged alike; the model is still
+    applied to single cycles.
+
+    !!! example
+        ```python
+        xs, ys = fit.cycle_averaged(x, label, ok, 4)      # x [ops, 50, 4, 15] -> xs [N, 15]
+        model, _ = fit.lolimot(xs, ys, n_models=5, sigma=0.5)
+        ```
+    """
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    ok = np.asarray(ok, dtype=bool)
+    if x.shape[:-1] != y.shape or ok.shape != y.shape or x.ndim < 3:
+        raise ValueError(
+            f"fit.cycle_averaged: x [ops, cycles, ..., p] must match y and ok [ops, cycles, ...];"
+            f" got {x.shape}, {y.shape}, {ok.shape}"
+        )
+    if int(n) < 1:
+        raise ValueError(f"fit.cycle_averaged: n must be >= 1, got {n}")
+    ok = ok & np.isfinite(y) & np.all(np.isfinite(x), axis=-1)
+    n = int(n)
+    if n == 1:
+        return x[ok], y[ok]
+
+    def trailing(a, w):
+        c = np.cumsum(np.where(w, a, 0.0), axis=1)
+        c = np.concatenate([np.zeros_like(c[:, :1]), c], axis=1)
+        return c[:, n:] - c[:, :-n]
+
+    cnt = trailing(ok.astype(np.float64), np.ones_like(ok))
+    full = cnt == n
+    xs = trailing(x, ok[..., None]) / n
+    ys = trailing(y, ok) / n
+    return xs[full], ys[full]
+
+
 def _validities(u, rects, sigma):
     """Phi [N, M] of the rectangles [M, 2, p] (eq. 7, numerically stable)."""
     lo, hi = rects[:, 0], rects[:, 1]
@@ -83,6 +127,18 @@ def _wls(u, y, phi, ridge):
     scale = np.trace(A, axis1=1, axis2=2)[:, None, None] / (p + 1)
     A = A + ridge * scale * np.eye(p + 1)[None]
     return np.linalg.solve(A, b[..., None])[..., 0]
+
+
+def _training_statistics(u, ridge=1e-6):
+    """Mean [p], inverse Cholesky factor W [p, p] of the covariance (a relative ridge keeps it
+    invertible for strongly correlated inputs) and the largest squared Mahalanobis distance
+    |W (u - mean)|^2 of the mapped training inputs u [N, p]."""
+    mean = u.mean(axis=0)
+    cov = np.cov(u, rowvar=False).reshape(u.shape[1], u.shape[1])
+    cov = cov + ridge * np.trace(cov) / u.shape[1] * np.eye(u.shape[1])
+    whiten = np.linalg.inv(np.linalg.cholesky(cov))
+    d2 = np.sum(((u - mean) @ whiten.T) ** 2, axis=1)
+    return mean, whiten, float(d2.max())
 
 
 def _evaluate(u, y, rects, sigma, ridge):
@@ -187,6 +243,7 @@ def lolimot(
         splits.append(split)
         rmse.append(float(np.sqrt(np.mean(e**2))))
 
+    mean, whiten, d2_max = _training_statistics(u)
     model = Lolimot(
         input_low=jnp.asarray(low, dtype),
         input_high=jnp.asarray(high, dtype),
@@ -194,6 +251,10 @@ def lolimot(
         widths=jnp.asarray(sigma * (rects[:, 1] - rects[:, 0]), dtype),
         weights=jnp.asarray(w, dtype),
         input_names=tuple(input_names),
+        split_inputs=tuple(sorted({int(j) for _, j in splits})),
+        train_mean=jnp.asarray(mean, dtype),
+        train_whiten=jnp.asarray(whiten, dtype),
+        train_d2_max=jnp.asarray(d2_max, dtype),
     )
     return model, LolimotReport(rmse=np.asarray(rmse), splits=splits, rectangles=rects)
 
@@ -216,10 +277,14 @@ def fine_tune_lolimot(
     val_every: int = 50,
     key=None,
     progress: bool = False,
+    anchor: float = 0.0,
 ) -> tuple[Lolimot, TrainReport]:
     """Fine-tune centres, widths and local weights of a built model by Adam through `fit.train`
     (mean squared error over `x`, `y`); `val=(x_val, y_val)` keeps the best model on validation
-    and stops early. The input mapping is held fixed.
+    and stops early. The input mapping is held fixed. `anchor` > 0 adds
+    anchor * mean(((c - c0) / s0)^2 + log(s / s0)^2 + ((w - w0) / sd(y))^2) to the loss (in units
+    of var(y)): a pull back to the constructed model, so that the tuning refines rather than
+    refits it.
 
     !!! example
         ```python
@@ -239,8 +304,16 @@ def fine_tune_lolimot(
         return eqx.tree_at(lambda m: (m.centres, m.widths, m.weights), model,
                            (t.centres, t.widths, t.weights))
 
+    c0, s0, w0 = model.centres, model.widths, model.weights
+    y_sd = float(np.sqrt(scale))
+
     def loss(t, batch):
-        return jnp.mean((rebuild(t)._predict(batch["x"]) - batch["y"]) ** 2) / scale
+        fit_term = jnp.mean((rebuild(t)._predict(batch["x"]) - batch["y"]) ** 2) / scale
+        if not anchor:
+            return fit_term
+        pull = (jnp.mean(((t.centres - c0) / s0) ** 2) + jnp.mean(jnp.log(t.widths / s0) ** 2)
+                + jnp.mean(((t.weights - w0) / y_sd) ** 2))
+        return fit_term + anchor * pull
 
     start = _Tuned(model.centres, model.widths, model.weights)
     tuned, report = train(

@@ -47,9 +47,38 @@ def test_out_of_region_flags():
     x = np.array([[0.0, 0.0], [0.5, -0.5], [1.2, 0.0], [0.0, -1.1], [0.9, 0.9]])
     far = np.asarray(model.out_of_region(x))
     assert far.tolist()[:4] == [False, False, True, True]  # mapped inputs beyond +-1.05
-    # far from every centre inside the box: the validity floor exp(-4.5)
-    log_psi = np.max(np.asarray(model.log_psi(x)), axis=-1)
-    np.testing.assert_array_equal(far, (log_psi < -4.5) | np.any(np.abs(x) > 1.05, -1))
+    # far from every centre inside the box: the validity floor exp(-4.5) over the split inputs,
+    # and the Mahalanobis distance to the training inputs
+    log_psi = np.max(np.asarray(model.log_psi_split(x)), axis=-1)
+    d2 = np.asarray(model.mahalanobis2(x))
+    expect = (log_psi < -4.5) | np.any(np.abs(x) > 1.05, -1) | (d2 > 2.0 * model.train_d2_max)
+    np.testing.assert_array_equal(far, expect)
+
+
+def test_out_of_region_in_15_dimensions():
+    """Correlated 15-D inputs (13 samples of one curve + 2 scalars): in-range cycles pass, a
+    curve off the training manifold or an input beyond the box is flagged."""
+    rng = np.random.default_rng(5)
+    n = 1500
+    a, b, s, p = rng.uniform(-1, 1, (4, n))
+    t = np.linspace(-1, 1, 13)
+    curves = a[:, None] * np.exp(-((t - 0.3 * b[:, None]) ** 2) / 0.2) + 0.02 * rng.normal(
+        size=(n, 13))
+    x = np.c_[curves, s, p]
+    y = 2 * b + a * s + 0.5 * p
+    model, rep = fit.lolimot(x[:1000], y[:1000], n_models=4, sigma=0.24)
+    assert len(model.split_inputs) < 15
+    inside = np.asarray(model.out_of_region(x[1000:]))
+    # the plain product over all 15 inputs would flag most of them
+    all_dims = np.max(np.asarray(model.log_psi(x[1000:])), axis=-1) < -4.5
+    assert inside.mean() < 0.02 and all_dims.mean() > 0.3
+    odd = x[1000:1100].copy()
+    odd[:, :13] = 0.5 * rng.uniform(-1, 1, (100, 13))  # no curve of the family, same range
+    assert np.all(np.abs(odd) <= 1.0)
+    assert np.asarray(model.out_of_region(odd)).mean() > 0.9
+    big = x[1000:1010].copy()
+    big[:, 14] = 1.3  # intake pressure beyond the box
+    assert np.all(np.asarray(model.out_of_region(big)))
 
 
 def test_bad_inputs_raise(piecewise_model):
@@ -93,12 +122,14 @@ def test_fine_tuning_reduces_the_loss():
 def test_model_file_round_trip_and_errors(tmp_path, piecewise_model):
     model, _ = piecewise_model
     spec = je.presets.get("dmb-i4")
-    sensor = es.MFB50Sensor(model=model, spec=spec, sensor="encoder", cylinders=(0,))
+    sensor = es.MFB50Sensor(model=model, spec=spec, sensor="encoder", cylinders=(0,),
+                            torque_per_bar=True)
     path = tmp_path / "m.eqx"
     es.save_mfb50(path, sensor, meta={"note": "test"})
     back = es.load_mfb50(path)
     assert eqx.tree_equal(back.model, model) is True or bool(eqx.tree_equal(back.model, model))
-    assert back.sensor == "encoder" and back.cylinders == (0,)
+    assert back.sensor == "encoder" and back.cylinders == (0,) and back.torque_per_bar
+    assert back.model.split_inputs == model.split_inputs and back.model.train_whiten is not None
     np.testing.assert_allclose(np.asarray(back.spec.crank.inertia), spec.crank.inertia)
     assert es._mfb50_file.read_header(path)["meta"] == {"note": "test"}
     assert b"pickle" not in path.read_bytes()[:200]
@@ -110,6 +141,33 @@ def test_model_file_round_trip_and_errors(tmp_path, piecewise_model):
     cut.write_bytes(path.read_bytes()[:-20])
     with pytest.raises(ValueError, match="damaged"):
         es.load_mfb50(cut)
+
+
+def test_cycle_averaged_training_samples():
+    x = np.arange(2 * 5 * 1 * 2, dtype=float).reshape(2, 5, 1, 2)
+    y = np.arange(10, dtype=float).reshape(2, 5, 1)
+    ok = np.ones((2, 5, 1), bool)
+    ok[0, 2] = False  # a filtered cycle breaks the windows that hold it
+    xs, ys = fit.cycle_averaged(x, y, ok, 2)
+    # point 0: windows (0,1), (3,4); point 1: (5,6), (6,7), (7,8), (8,9)
+    np.testing.assert_allclose(ys, [0.5, 3.5, 5.5, 6.5, 7.5, 8.5])
+    np.testing.assert_allclose(xs[:, 0], [1.0, 7.0, 11.0, 13.0, 15.0, 17.0])
+    x1, y1 = fit.cycle_averaged(x, y, ok, 1)
+    assert y1.size == 9
+    with pytest.raises(ValueError, match="must match"):
+        fit.cycle_averaged(x, y[:, :4], ok, 2)
+
+
+def test_torque_per_bar_inputs():
+    w = np.ones((3, 4, 13)) * 50.0
+    omega = np.full((3, 720), 200.0)
+    x = es.lolimot_inputs(w, omega, 0.5)
+    xb = es.lolimot_inputs(w, omega, 0.5, torque_per_bar=True)
+    np.testing.assert_allclose(xb[..., :13], 100.0)
+    np.testing.assert_allclose(xb[..., 13:], x[..., 13:])  # speed and pressure untouched
+    np.testing.assert_allclose(x[0, 0, 13], 200.0 * 30 / np.pi)
+    with pytest.raises(ValueError, match="intake_pressure_bar"):
+        es.lolimot_inputs(w, omega, 0.0, torque_per_bar=True)
 
 
 def test_moving_average_skips_nans():
