@@ -3,11 +3,14 @@
 Data: `je.simulate` of the true dmb-i4 at several operating points (step and output step
 0.5 deg), the measured cylinder pressures as inputs, the flywheel (sensor) and free-end
 (encoder) speeds as outputs. The fit starts from the true values times exp(N(0, 0.3)) (the
-truth is hidden from the fit). Cases: noise-free, with sensor noise (speed 0.02 rad/s,
-pressure 2 kPa white), the optax variant, and data from a finer 10-mass crank fitted with the
-6-mass model. float64. Writes benchmarks/results/fit_crank.json.
+truth is hidden from the fit). Cases: noise-free (2 points x 2 cycles), with sensor noise
+(speed 0.02 rad/s, pressure 2 kPa white) on a bench-like record (4 points, speed x load, 25
+cycles each, ensemble-averaged into 2-cycle records by `identify_crank(average_cycles=2)`),
+the optax variant (noise-free), and data from a finer 10-mass crank fitted with the 6-mass
+model (the noisy protocol). float64. Writes benchmarks/results/fit_crank.json (cases named on
+the command line are rerun, the others kept).
 
-    python benchmarks/fit_crank.py [--quick]
+    python benchmarks/fit_crank.py [--quick] [noise_free_lm noisy_lm noise_free_optax ten_mass]
 """
 
 import json
@@ -22,6 +25,7 @@ jax.config.update("jax_enable_x64", True)
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
+import optax
 
 import fit
 import jaxengine as je
@@ -29,6 +33,9 @@ from fit._identify_crank import combination_errors, crank_values
 
 
 QUICK = "--quick" in sys.argv
+RESULT = ("benchmarks/results/fit_crank_quick.json" if QUICK
+          else "benchmarks/results/fit_crank.json")
+OPTAX_STEPS = 800
 
 
 def ten_mass_spec():
@@ -121,34 +128,59 @@ def main():
     ops = je.OperatingPoint(speed_rpm=jnp.array([1500.0, 3500.0]),
                             intake_pressure_bar=jnp.array([0.9, 0.7]),
                             spark_advance_deg=jnp.array([20.0, 30.0]))
+    # the noisy protocol: a speed x load grid, 25 cycles each (a 30 s bench run per point)
+    bench_ops = je.OperatingPoint(speed_rpm=jnp.array([1500.0, 1500.0, 3500.0, 3500.0]),
+                                  intake_pressure_bar=jnp.array([0.5, 0.9, 0.5, 0.9]),
+                                  spark_advance_deg=jnp.array([25.0, 20.0, 32.0, 28.0]))
+    bench_cycles = 25
     if QUICK:
         ops = jax.tree.map(lambda x: x[:1], ops)
-    t = time.perf_counter()
-    clean = simulate(spec, ops, n_cycles, 0)
-    sim_s = time.perf_counter() - t
+        bench_ops = jax.tree.map(lambda x: x[:1], bench_ops)
+        bench_cycles = 4
+    cases = [a for a in sys.argv[1:] if not a.startswith("-")] or [
+        "noise_free_lm", "noisy_lm", "noise_free_optax", "ten_mass"]
+    try:
+        with open(RESULT) as fh:
+            results = json.load(fh)
+    except (OSError, ValueError):
+        results = {}
+    results.update({"device": str(jax.devices()[0]), "jax": jax.__version__,
+                    "platform": platform.platform(), "ops_rpm": np.asarray(ops.speed_rpm).tolist(),
+                    "n_cycles": n_cycles, "start_factor_sigma": 0.3,
+                    "noisy_protocol": {"ops_rpm": np.asarray(bench_ops.speed_rpm).tolist(),
+                                       "intake_bar": np.asarray(
+                                           bench_ops.intake_pressure_bar).tolist(),
+                                       "n_cycles": bench_cycles, "average_cycles": 2}})
     start = perturbed(spec, 1)
-    results = {"device": str(jax.devices()[0]), "jax": jax.__version__,
-               "platform": platform.platform(), "ops_rpm": np.asarray(ops.speed_rpm).tolist(),
-               "n_cycles": n_cycles, "simulate_s": sim_s, "start_factor_sigma": 0.3}
-    noise = {"noise_rad_s": 0.02}
-    results["noise_free_lm"] = run_case("noise-free, LM", start, clean, ops, spec)
-    _dump(results)
-    noisy = add_noise(clean, 2)
-    results["noisy_lm"] = run_case("noisy, LM", start, noisy, ops, spec,
-                                   save="benchmarks/results/fit_crank_fitted.toml", **noise)
-    _dump(results)
-    if not QUICK:
-        results["noise_free_optax"] = run_case("noise-free, optax", start, clean, ops, spec,
-                                               method="optax", steps=800)
+    noise = {"noise_rad_s": 0.02, "average_cycles": 2}
+    if "noise_free_lm" in cases or "noise_free_optax" in cases:
+        t = time.perf_counter()
+        clean = simulate(spec, ops, n_cycles, 0)
+        results["simulate_s"] = time.perf_counter() - t
+    if "noise_free_lm" in cases:
+        results["noise_free_lm"] = run_case("noise-free, LM", start, clean, ops, spec)
+        _dump(results)
+    if "noisy_lm" in cases:
+        noisy = add_noise(simulate(spec, bench_ops, bench_cycles, 5), 2)
+        results["noisy_lm"] = run_case("noisy bench record, LM", start, noisy, bench_ops, spec,
+                                       save="benchmarks/results/fit_crank_fitted.toml",
+                                       max_steps=300, **noise)
+        _dump(results)
+    if "noise_free_optax" in cases and not QUICK:
+        results["noise_free_optax"] = run_case("noise-free, optax (L-BFGS)", start, clean, ops,
+                                               spec, method="optax", optimizer=optax.lbfgs(),
+                                               steps=OPTAX_STEPS)
+        _dump(results)
+    if "ten_mass" in cases and not QUICK:
         fine = ten_mass_spec()
-        data10 = add_noise(simulate(fine, ops, n_cycles, 3), 4)
+        data10 = add_noise(simulate(fine, bench_ops, bench_cycles, 3), 4)
         results["ten_mass_truth_lm"] = run_case("10-mass truth, 6-mass fit, noisy", start,
-                                                data10, ops, fine, **noise)
-    _dump(results)
+                                                data10, bench_ops, fine, max_steps=300, **noise)
+        _dump(results)
 
 
 def _dump(results):
-    with open("benchmarks/results/fit_crank.json", "w") as fh:
+    with open(RESULT, "w") as fh:
         json.dump(results, fh, indent=1, default=float)
 
 

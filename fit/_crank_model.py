@@ -108,9 +108,42 @@ def simulate_crank(crank, spec, case, twist0, omega0, load):
         return (twist, omega), omega
 
     xs = ((case.lever[:-1], case.lever_rate[:-1]), (case.lever[1:], case.lever_rate[1:]),
-          case.pressure[:-1], case.pressure[1:], case.friction, case.cycle[:-1])
+          case.pressure[:-1], case.pressure_stage, case.friction, case.cycle[:-1])
     _, omegas = jax.lax.scan(body, (twist0, omega0), xs)
     return jnp.concatenate([omega0[None], omegas], 0)
+
+
+def predictor_pressure(spec, flat, step_deg):
+    """Stage-2 pressure of every step [n, n_cyl] for the fit's W-method (flat samples as from
+    `flatten_own_axis`, sample 0 at -360 deg of cylinder 1's axis).
+
+    The simulator's linearly implicit trapezoid integrates the cylinder states with Heun's
+    method, so its second stage sees the Euler-predicted gas state y_n + h f(y_n), not the next
+    recorded one: at 0.5 deg the two pressures differ by up to ~3 kPa near the peak (an O(h^2)
+    term, -(h^2 / 2) (pV)''/V). With the valves shut m R T = p V, so the predicted pressure is
+    (pV)_n + h (pV)'_n over V_{n+1}, the derivative from a fourth-order central difference of
+    the recorded p V (nominal volume). Where a valve is open (flows damped in the simulator)
+    and at the record's ends, the next recorded sample is used.
+    """
+    g = spec.geometry
+    v = spec.valves
+    flat = np.asarray(flat, float)
+    n = flat.shape[0]
+    theta = -360.0 + step_deg * np.arange(n)
+    rel = theta[:, None] - np.asarray(g.firing_angles_deg)[None, :]
+    own = rel - 720.0 * np.floor((rel + 180.0) / 720.0)
+    vol = np.asarray(kinematics.volume(jnp.asarray(own), bore=g.bore, stroke=g.stroke,
+                                       conrod=g.conrod, compression_ratio=g.compression_ratio,
+                                       pin_offset=g.pin_offset))
+    closed = (own >= float(v.intake_close_deg) - 720.0) & (own < float(v.exhaust_open_deg))
+    z = flat * vol
+    out = flat[1:].copy()  # out[j]: stage-2 pressure of the step j -> j + 1
+    j = np.arange(2, n - 2)
+    dz = (-z[j + 2] + 8.0 * z[j + 1] - 8.0 * z[j - 1] + z[j - 2]) / 12.0  # h (pV)'_j
+    pred = (z[j] + dz) / vol[j + 1]
+    use = closed[j] & closed[j + 1] & np.isfinite(pred)
+    out[j] = np.where(use, pred, out[j])
+    return out
 
 
 def flatten_own_axis(pressure, firing_deg, step_deg):

@@ -20,7 +20,7 @@ from jax.flatten_util import ravel_pytree
 
 import jaxengine as je
 
-from ._crank_model import flatten_own_axis, simulate_crank, throw_tables
+from ._crank_model import flatten_own_axis, predictor_pressure, simulate_crank, throw_tables
 from ._data import require, result_and_ops, with_op_axis
 
 
@@ -30,6 +30,7 @@ class CrankCase(eqx.Module):
     lever: jax.Array  # [n+1, n_cyl] x' at each grid point
     lever_rate: jax.Array  # [n+1, n_cyl] x''
     pressure: jax.Array  # [n+1, n_cyl] Pa
+    pressure_stage: jax.Array  # [n, n_cyl] Pa seen by each step's second stage
     friction: jax.Array  # [n, n_cyl] N m on each throw
     cycle: jax.Array  # [n+1] int: cycle index of each grid point (load torque)
     rotor: jax.Array  # dynamometer rotor inertia on the load mass
@@ -99,7 +100,7 @@ def _names(n_l):
 
 
 def crank_cases(spec, data, *, signals=("sensor", "encoder"), noise_rad_s=1.0, substeps=1,
-                ops=None, rotor_inertia=None):
+                ops=None, rotor_inertia=None, stage_predictor=True, average_cycles=None):
     """Build the batch of `CrankCase`s (leading operating-point axis) and the initial states.
 
     Returns `(cases, init)`: `init` holds per operating point the measured speed at the window
@@ -118,6 +119,12 @@ def crank_cases(spec, data, *, signals=("sensor", "encoder"), noise_rad_s=1.0, s
     theta = np.asarray(arrays[1])
     theta = theta[0] if theta.ndim > 1 else theta
     meas = [with_op_axis(a, 2) for a in arrays[2:]]
+    load_data = getattr(result, "load_torque", None)
+    noise = np.broadcast_to(np.asarray(noise_rad_s, float), (len(signals),))
+    if average_cycles is not None:
+        pressure, meas, load_data, n_windows = _window_mean(pressure, meas, load_data,
+                                                            int(average_cycles))
+        noise = noise / math.sqrt(n_windows)
     n_ops, n_cyc, n_cyl, s = pressure.shape
     if n_cyl != spec.n_cylinders:
         raise ValueError(f"the data have {n_cyl} cylinders, the spec {spec.n_cylinders}")
@@ -133,7 +140,6 @@ def crank_cases(spec, data, *, signals=("sensor", "encoder"), noise_rad_s=1.0, s
     flat_idx = i0 + np.arange(n_fine + 1) / substeps  # fractional coarse index
     theta_fine = -360.0 + flat_idx * step
     lever, lever_rate = throw_tables(spec, jnp.asarray(theta_fine))
-    load_data = getattr(result, "load_torque", None)
     speed_rpm = (np.asarray(ops.speed_rpm).reshape(-1) if ops is not None else None)
     g = spec.geometry
     fr = spec.friction
@@ -147,8 +153,11 @@ def crank_cases(spec, data, *, signals=("sensor", "encoder"), noise_rad_s=1.0, s
             from scipy.interpolate import CubicSpline
 
             pfine = CubicSpline(np.arange(len(coarse)), coarse, axis=0)(flat_idx - i0)
-        else:
+            pstage = pfine[1:]
+        else:  # the simulator's grid: its second stage sees the Euler-predicted pressure
             pfine = coarse
+            pstage = (predictor_pressure(spec, flat, step)[i0:i1] if stage_predictor
+                      else coarse[1:])
         mflat = np.stack([m[o].reshape(-1) for m in meas], -1)[i0:i1 + 1]
         # Friction: the simulator's FMEP of the previous cycle's mean peak pressure.
         cyc_flat = np.floor(flat_idx).astype(int) // s
@@ -173,13 +182,13 @@ def crank_cases(spec, data, *, signals=("sensor", "encoder"), noise_rad_s=1.0, s
                          - n_cyl * fric_cyc)
         cases.append(dict(
             lever=lever, lever_rate=lever_rate, pressure=jnp.asarray(pfine),
+            pressure_stage=jnp.asarray(pstage),
             friction=jnp.asarray(friction), cycle=jnp.asarray(cyc_flat),
             rotor=jnp.asarray(float(spec.dynamometer.inertia if rotor_inertia is None
                                     else rotor_inertia)),
             measured=jnp.asarray(mflat),
         ))
         omega_start.append(mflat[0, 0])
-    noise = np.broadcast_to(np.asarray(noise_rad_s, float), (len(signals),))
     stacked = {k: jnp.stack([c[k] for c in cases]) for k in cases[0]}
     batch = CrankCase(**stacked, weight=jnp.broadcast_to(jnp.asarray(1.0 / noise), (n_ops,
                                                                                      len(signals))),
@@ -188,6 +197,22 @@ def crank_cases(spec, data, *, signals=("sensor", "encoder"), noise_rad_s=1.0, s
     init = dict(omega=np.asarray(omega_start), load=np.stack(loads),
                 masses=tuple(masses[s] for s in signals))
     return batch, init
+
+
+def _window_mean(pressure, meas, load, width):
+    """Ensemble average, as a bench does: the mean of every run of `width` consecutive cycles
+    (sliding by one), so the record keeps `width` cycles with the noise of each sample divided by
+    sqrt(n_windows). The crank model is nearly linear in the pressure, so the mean speed is the
+    response to the mean pressure (and the mean initial state, fitted as before)."""
+    n_cyc = pressure.shape[1]
+    if not 1 <= width <= n_cyc:
+        raise ValueError(f"average_cycles must be between 1 and the {n_cyc} recorded cycles, "
+                         f"got {width}")
+    k = n_cyc - width + 1
+    mean = lambda a: np.mean(np.stack([a[:, i:i + width] for i in range(k)]), 0)
+    if load is not None:
+        load = mean(with_op_axis(load, 1))
+    return mean(pressure), [mean(m) for m in meas], load, k
 
 
 class _Problem(eqx.Module):
@@ -213,17 +238,40 @@ class _Problem(eqx.Module):
         model = omegas[::case.substeps][:, jnp.array(self.masses)]
         return (model - case.measured) * case.weight
 
-    def residual(self, y, args):
+    def residual_plain(self, y, args):
+        """The weighted residual [n_ops, n_meas, n_signals] (plain autodiff: reverse mode)."""
         cases, omega_start = args
         crank = self.crank(y["z"])
-        r = jax.vmap(self.residual_one, in_axes=(None, 0, 0, 0, 0, 0))(
+        return jax.vmap(self.residual_one, in_axes=(None, 0, 0, 0, 0, 0))(
             crank, cases, y["twist"], y["domega"], omega_start, y["load"])
-        return r
+
+    def residual(self, y, args):
+        """The weighted residual, with a forward-mode derivative that uses the block structure:
+        operating point o depends on the crank parameters and on its own nuisance only, so its
+        Jacobian takes 3 N_L - 2 + 2 N_L + n_cycles tangents, not all the unknowns' (the
+        optimistix LM linearises once per step and then only multiplies)."""
+        return _residual_block(self, y, args)
+
+    def block_jacobian(self, y, args):
+        """(dr/dz [n_ops, rows, P], dr/d(own nuisance) [n_ops, rows, 2 N_L + n_cycles])."""
+        cases, omega_start = args
+
+        def one(case, twist, domega, om, load):
+            def res(z, nz):
+                n = twist.shape[0]
+                return self.residual_one(self.crank(z), case, nz[:n], nz[n:2 * n], om,
+                                         nz[2 * n:]).reshape(-1)
+
+            nz = jnp.concatenate([twist, domega, load])
+            return jax.jacfwd(res, argnums=(0, 1))(y["z"], nz)
+
+        return jax.vmap(one)(cases, y["twist"], y["domega"], omega_start, y["load"])
 
 
 def identify_crank(spec, data, *, method="lm", signals=("sensor", "encoder"), noise_rad_s=1.0,
                    substeps=1, ops=None, bound=20.0, max_steps=100, rtol=None, atol=None,
-                   threshold=1e-3, optimizer=None, steps=3000, progress=False, rotor_inertia=None):
+                   threshold=1e-3, optimizer=None, steps=3000, progress=False, rotor_inertia=None,
+                   average_cycles=None):
     """Identify `spec.crank` (inertias, stiffnesses, dampings) from measured speed and pressure.
 
     **Arguments:**
@@ -238,6 +286,9 @@ def identify_crank(spec, data, *, method="lm", signals=("sensor", "encoder"), no
     - `substeps`: integration steps per recorded sample (pressure interpolated between samples);
       use the simulator's `output_step_deg / step_deg` for simulated data.
     - `bound`: each parameter stays within [p0 / bound, p0 * bound].
+    - `average_cycles`: ensemble-average each operating point's record into its mean run of this
+      many consecutive cycles before fitting (noise weight scaled by 1/sqrt(windows)): long
+      noisy records at the cost of a short one. None fits the record as it is.
 
     **Returns:** `(spec_fitted, CrankReport)`.
 
@@ -256,7 +307,8 @@ def identify_crank(spec, data, *, method="lm", signals=("sensor", "encoder"), no
     if not bound > 1:
         raise ValueError(f"bound must be > 1 (a factor around the starting values), got {bound}")
     cases, init = crank_cases(spec, data, signals=signals, noise_rad_s=noise_rad_s,
-                              substeps=substeps, ops=ops, rotor_inertia=rotor_inertia)
+                              substeps=substeps, ops=ops, rotor_inertia=rotor_inertia,
+                              average_cycles=average_cycles)
     n_l = spec.crank.n_masses
     c = spec.crank
     log0 = jnp.log(jnp.concatenate([c.inertia, c.stiffness, c.damping]))
@@ -293,7 +345,8 @@ def identify_crank(spec, data, *, method="lm", signals=("sensor", "encoder"), no
         from ._train import train
 
         opt = optax.adam(3e-2) if optimizer is None else optimizer
-        u, train_report = train(u0, lambda q, _: jnp.sum(scaled(q, args) ** 2),
+        plain = _Scaled(problem, y0, scale, plain=True)
+        u, train_report = train(u0, lambda q, _: jnp.sum(plain(q, args) ** 2),
                                 {"dummy": jnp.zeros((1,))}, optimizer=opt, steps=steps,
                                 progress=progress, description="crank fit (optax)")
         iterations = train_report.steps
@@ -325,18 +378,41 @@ def identify_crank(spec, data, *, method="lm", signals=("sensor", "encoder"), no
     return fitted, report
 
 
+@eqx.filter_custom_jvp
+def _residual_block(problem, y, args):
+    return problem.residual_plain(y, args)
+
+
+@_residual_block.def_jvp
+def _residual_block_jvp(primals, tangents):
+    # only y carries a tangent (the data and the problem's constants are not differentiated)
+    problem, y, args = primals
+    t = tangents[1]
+    t = jax.tree_util.tree_map(lambda a, b: jnp.zeros_like(b) if a is None else a,
+                               {k: None for k in y} if t is None else t, y,
+                               is_leaf=lambda a: a is None)
+    jz, jn = problem.block_jacobian(y, args)
+    tn = jnp.concatenate([t["twist"], t["domega"], t["load"]], -1)
+    dr = jnp.einsum("orp,p->or", jz, t["z"]) + jnp.einsum("orq,oq->or", jn, tn)
+    r = problem.residual_plain(y, args)
+    return r, dr.reshape(r.shape)
+
+
 class _Scaled(eqx.Module):
     """Residual as a function of the scaled unknowns u: y = y0 + u * scale (leaf by leaf)."""
 
     problem: _Problem
     y0: dict
     scale: dict
+    plain: bool = eqx.field(static=True, default=False)  # reverse mode (optax): plain autodiff
 
     def unscale(self, u):
         return jax.tree_util.tree_map(lambda a, b, c: a + b * c, self.y0, u, self.scale)
 
     def __call__(self, u, args):
-        return self.problem.residual(self.unscale(u), args)
+        y = self.unscale(u)
+        return self.problem.residual_plain(y, args) if self.plain else self.problem.residual(
+            y, args)
 
 
 @eqx.filter_jit

@@ -115,7 +115,8 @@ def train(
             each step uses a random minibatch of it; without, the whole of it.
         sample: instead of `data`, `key -> batch`, traced into the jitted step, so each step
             trains on a freshly drawn (e.g. freshly simulated) batch.
-        optimizer: an optax transformation (default `optax.adam(1e-3)`).
+        optimizer: an optax transformation (default `optax.adam(1e-3)`); line-search ones such
+            as `optax.lbfgs()` get the loss (`value`, `grad`, `value_fn`) as well.
         steps: the most optimiser steps.
         val_data: validation batch (same structure as a batch); enables best-model selection and
             early stopping.
@@ -165,8 +166,14 @@ def train(
 
     @eqx.filter_jit
     def step(p, state, step_key):
-        value, grads = eqx.filter_value_and_grad(loss_of)(p, batch_for(step_key))
-        updates, state = optimizer.update(grads, state, p)
+        batch = batch_for(step_key)
+        value, grads = eqx.filter_value_and_grad(loss_of)(p, batch)
+        if isinstance(optimizer, optax.GradientTransformationExtraArgs):
+            # line-search optimisers (optax.lbfgs) take the loss itself; others ignore it
+            updates, state = optimizer.update(grads, state, p, value=value, grad=grads,
+                                              value_fn=lambda q: loss_of(q, batch))
+        else:
+            updates, state = optimizer.update(grads, state, p)
         return eqx.apply_updates(p, updates), state, value
 
     validate = eqx.filter_jit(loss_of)

@@ -59,6 +59,44 @@ def test_crank_model_reproduces_simulator(one_cyl):
     assert np.abs(r).max() < 2e-3 * ripple
 
 
+def test_crank_predictor_pressure_matches_simulator_better(one_cyl):
+    """The simulator's second stage sees the Euler-predicted gas state: feeding the crank model
+    that predicted pressure (from the recorded trace) brings it much closer to the simulator
+    than the next recorded sample does."""
+    spec, op, res = one_cyl
+    n = spec.crank.n_masses
+    rms = {}
+    for pred in (False, True):
+        cases, init = crank_cases(spec, res, ops=op, stage_predictor=pred)
+        # the simulator's friction torque of this cycle (the fit estimates it from the peaks)
+        fric = float(res.energy.friction_work[0]) / (4 * math.pi * spec.n_cylinders)
+        cases = eqx.tree_at(lambda c: c.friction, cases, jnp.full_like(cases.friction, fric))
+        prob = _Problem(spec, jnp.log(jnp.asarray(crank_values(spec))), math.log(20.0),
+                        init["masses"])
+        y = {"z": jnp.zeros(3 * n - 2), "twist": res.mass_twist[0, :, 0][None] / 1e-4,
+             "domega": (res.mass_omega[0, :, 0] - init["omega"][0])[None],
+             "load": jnp.asarray(init["load"])}
+        r = np.asarray(prob.residual(y, (cases, jnp.asarray(init["omega"]))))
+        rms[pred] = float(np.sqrt(np.mean(r**2)))
+    assert rms[True] < 0.3 * rms[False], rms
+
+
+def test_crank_block_jacobian_matches_plain(one_cyl):
+    spec, op, res = one_cyl
+    cases, init = crank_cases(spec, res, ops=op)
+    prob = _Problem(spec, jnp.log(jnp.asarray(crank_values(spec))), math.log(20.0),
+                    init["masses"])
+    n = spec.crank.n_masses
+    y = {"z": jnp.array([0.05, -0.03, 0.02, 0.1]), "twist": jnp.ones((1, n)),
+         "domega": 0.1 * jnp.ones((1, n)), "load": jnp.asarray(init["load"])}
+    args = (cases, jnp.asarray(init["omega"]))
+    t = jax.tree_util.tree_map(lambda a: jnp.linspace(-1.0, 1.0, a.size).reshape(a.shape), y)
+    _, block = jax.jvp(lambda q: prob.residual(q, args), (y,), (t,))
+    _, plain = jax.jvp(lambda q: prob.residual_plain(q, args), (y,), (t,))
+    np.testing.assert_allclose(np.asarray(block), np.asarray(plain), rtol=1e-9,
+                               atol=1e-9 * float(np.abs(plain).max()))
+
+
 def test_crank_gradient_matches_finite_differences(one_cyl):
     spec, op, res = one_cyl
     cases, init = crank_cases(spec, res, ops=op)
