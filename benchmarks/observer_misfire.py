@@ -146,15 +146,18 @@ def main(quick: bool):
         "median_estimated": float(np.median(cat["frac_obs"][partial])),
         "p10": float(np.percentile(cat["frac_obs"][partial], 10)),
         "p90": float(np.percentile(cat["frac_obs"][partial], 90)),
-        "energy_fraction_median": float(np.median(cat["energy_obs"][partial])),
-        "energy_fraction_p10": float(np.percentile(cat["energy_obs"][partial], 10)),
-        "energy_fraction_p90": float(np.percentile(cat["energy_obs"][partial], 90)),
+        "energy_fraction_median": float(np.nanmedian(cat["energy_obs"][partial])),
+        "energy_fraction_p10": float(np.nanpercentile(cat["energy_obs"][partial], 10)),
+        "energy_fraction_p90": float(np.nanpercentile(cat["energy_obs"][partial], 90)),
     }
+    # Scored events whose firing interval runs past the record's end have no energy balance
+    # (never flagged: counted as missed).
     out["observer_energy_fraction"] = {
-        "normal_p0.1": float(np.percentile(cat["energy_obs"][normal], 0.1)),
-        "normal_median": float(np.median(cat["energy_obs"][normal])),
-        "misfire_median": float(np.median(cat["energy_obs"][full])),
-        "misfire_max": float(np.max(cat["energy_obs"][full])),
+        "normal_p0.1": float(np.nanpercentile(cat["energy_obs"][normal], 0.1)),
+        "normal_median": float(np.nanmedian(cat["energy_obs"][normal])),
+        "misfire_median": float(np.nanmedian(cat["energy_obs"][full])),
+        "misfire_max": float(np.nanmax(cat["energy_obs"][full])),
+        "scored_without_energy_balance": int(np.isnan(cat["energy_obs"][scored]).sum()),
     }
     per_speed = {}
     for s in speeds:

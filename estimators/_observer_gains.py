@@ -32,7 +32,7 @@ from jaxtyping import Array, Float
 
 MODES = ("boundary", "sign", "super_twisting", "luenberger")
 
-BANDWIDTH_SCHEDULE = dict(gain=0.07, nu_min=0.15, nu_max=1.5)
+BANDWIDTH_SCHEDULE = dict(gain=0.056, nu_min=0.15, nu_max=1.5)
 """nu = clip(gain sqrt(ripple / noise), nu_min, nu_max): the Luenberger pole per radian from the
 record's speed ripple over its per-tooth speed noise (a steady-state Kalman filter's bandwidth
 grows as the square root of the signal-to-noise ratio). `gain` was fitted on design operating

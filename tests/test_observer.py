@@ -136,7 +136,7 @@ def test_detects_the_misfire(case):
 
 
 def test_scheduled_bandwidth_follows_the_noise():
-    lo = estimators.scheduled_bandwidth(0.01, 5.0)
+    lo = estimators.scheduled_bandwidth(0.001, 5.0)
     hi = estimators.scheduled_bandwidth(0.5, 2.0)
     assert lo == 1.5 and 0.15 <= hi < 0.3
     spec = je.presets.get("si-1cyl")
