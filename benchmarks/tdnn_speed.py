@@ -76,6 +76,24 @@ def main():
     t_fit = time.perf_counter() - t
     test_r2 = fit._tdnn.evaluate_r2(model, test)
 
+    # Ours: the cycle-averaged input (es.cycle_average, alpha 0), least squares at the same K.
+    t = time.perf_counter()
+    xa, ya, ta = es.records_from_result(res, tt.tooth_time, cycle_alpha=0.0)
+    t_pipeline_avg = time.perf_counter() - t
+    ia = lambda s: int(round((s - ta) * RATE))
+    t = time.perf_counter()
+    avg_model, avg_info = fit.fit_tdnn(
+        [(xa[ia(1.0) : ia(5.5)], ya[ia(1.0) : ia(5.5)])],
+        k,
+        val_records=[(xa[ia(5.5) : ia(6.0)], ya[ia(5.5) : ia(6.0)])],
+        steps=0,
+        cycle_alpha=0.0,
+    )
+    t_avg = time.perf_counter() - t
+    avg_test_r2 = fit._tdnn.evaluate_r2(
+        avg_model, [(xa[ia(6.0) : ia(10.0)], ya[ia(6.0) : ia(10.0)])]
+    )
+
     # Baseline 1: Adam from a random start (same loss, same loop).
     data = fit._tdnn.windows(learn, k, 0, 2048)
     val_data = fit._tdnn.windows(val, k, 0, 2048)
@@ -145,6 +163,10 @@ def main():
             "fit_tdnn_kept": info.kept,
             "fit_tdnn_val_r2": info.val_r2,
             "fit_tdnn_test_r2": test_r2,
+            "cycle_averaged_input_pipeline_s": t_pipeline_avg,
+            "cycle_averaged_least_squares_s": t_avg,
+            "cycle_averaged_val_r2": avg_info.val_r2,
+            "cycle_averaged_test_r2": avg_test_r2,
             "target_s": 60.0,
             "baseline_adam_random_init_2000_steps_s": t_adam,
             "baseline_adam_val_r2": adam_r2,
