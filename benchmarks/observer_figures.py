@@ -3,7 +3,8 @@
 1. true vs estimated crank speed at high and at low load;
 2. true vs estimated cylinder pressure at high and at low load;
 3. the relative pressure error over the cycle (the window W shaded);
-4. the estimated heat release of a normal and of a misfiring cycle (and the true heat).
+4. the estimated heat release of a normal and of a misfiring cycle (and the true heat), with
+   each event's energy balance (the misfire score) in the title.
 Operating points 3600 rpm (the paper's high-load speed) at 0.95 bar and 0.4 bar intake; cycle 4
 misfires. Writes benchmarks/results/observer_fig_{speed,pressure,error,heat_release}.png.
 
@@ -96,11 +97,17 @@ def main():
     ax.set_xlim(-140, 140)
     ax.set_xlabel("crank angle (deg)")
     ax.set_ylabel("heat release (J)")
-    ax.set_title("estimated heat release, high load")
+    ef = np.asarray(obs.energy_fraction[0, :, 0])
+    ax.set_title(
+        f"estimated heat release, high load (energy balance: normal {ef[k]:.2f}, "
+        f"misfire {ef[4]:.2f})"
+    )
     ax.legend()
     fig.tight_layout()
     fig.savefig(HERE / "results" / "observer_fig_heat_release.png", dpi=110)
-    print("fractions", np.round(np.asarray(obs.heat_release_fraction[:, :, 0]), 2))
+    print("heat fractions", np.round(np.asarray(obs.heat_release_fraction[:, :, 0]), 2))
+    print("energy fractions", np.round(np.asarray(obs.energy_fraction[:, :, 0]), 2))
+    print("misfire flags", np.asarray(obs.misfire[:, :, 0]).astype(int))
 
 
 if __name__ == "__main__":
