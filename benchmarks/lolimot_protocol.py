@@ -33,7 +33,13 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 M_GRID = (2, 3, 4, 5, 6, 7)
 SIGMA_GRID = (0.2, 0.24, 0.3, 0.4, 0.5)
 WHEEL_TIMER_HZ = 10e6  # a modern ECU capture timer (the 1 MHz dataset default: see README)
-CUTOFF_ORDER = 20.0  # regularisation of the synthetic torque (engine orders)
+CUTOFF_ORDER = 5.0  # regularisation of the synthetic torque (engine orders); see CUTOFF_CHOICE
+CUTOFF_CHOICE = (
+    "chosen beforehand on the validation points (M = 5, torque per bar, best sigma_L and train "
+    "average, identified crank, seed 0), flexible variant, sigma MA14 encoder / wheel: cut-off "
+    "40: 0.72 / 0.46 (true crank), 20: 0.36 / 0.46, 12: 0.31 / 0.44, 8: 0.27 / 0.43, "
+    "5: 0.24 / 0.42 deg; the MFB50 information sits in the low orders of the speed"
+)
 DROP = 13  # first cycles dropped from the score (the moving average is filling)
 FT_ANCHOR = 1.0  # fine-tuning: weight of the pull back to the constructed model
 
@@ -360,6 +366,8 @@ def main():
                      "encoder": "1 deg lines on the free end (mass 0), 80 MHz counter",
                      "wheel": f"60-2 on the flywheel (mass 5), {WHEEL_TIMER_HZ / 1e6:g} MHz "
                               "ECU timer",
+                     "synthetic_torque_cutoff_order": CUTOFF_ORDER,
+                     "cutoff_choice": CUTOFF_CHOICE,
                      "score": "MA14(pred) - MA14(label) per op and cylinder, first 13 cycles "
                               "dropped; raw = pred - label per cycle"},
         "crank_identification": ident,
