@@ -113,7 +113,7 @@ class MFB50Sensor(eqx.Module):
     spec: object
     sensor: str = eqx.field(static=True, default="wheel")
     variant: str = eqx.field(static=True, default="flexible")
-    cutoff_order: float = eqx.field(static=True, default=30.0)
+    cutoff_order: float = eqx.field(static=True, default=5.0)  # the protocol's (validated)
     cylinders: tuple[int, ...] = eqx.field(static=True, default=(0, 1, 2, 3))
     average_cycles: int = eqx.field(static=True, default=14)
     torque_per_bar: bool = eqx.field(static=True, default=False)

@@ -51,7 +51,7 @@ def train_lolimot(
                                 "rigid."),
     models: int = typer.Option(5, "--models", help="M, the number of local linear models."),
     sigma: float = typer.Option(0.24, "--sigma", help="sigma_L, width over extent."),
-    cutoff_order: float = typer.Option(20.0, "--cutoff-order", help="Regularisation of the "
+    cutoff_order: float = typer.Option(5.0, "--cutoff-order", help="Regularisation of the "
                                        "synthetic torque (engine orders)."),
     per_bar: bool = typer.Option(True, "--torque-per-bar/--paper-inputs", help="Divide the "
                                  "torque inputs by the intake pressure (default) or use the "
