@@ -139,11 +139,7 @@ def main():
         bench_cycles = 4
     cases = [a for a in sys.argv[1:] if not a.startswith("-")] or [
         "noise_free_lm", "noisy_lm", "noise_free_optax", "ten_mass"]
-    try:
-        with open(RESULT) as fh:
-            results = json.load(fh)
-    except (OSError, ValueError):
-        results = {}
+    results = {}
     results.update({"device": str(jax.devices()[0]), "jax": jax.__version__,
                     "platform": platform.platform(), "ops_rpm": np.asarray(ops.speed_rpm).tolist(),
                     "n_cycles": n_cycles, "start_factor_sigma": 0.3,
@@ -180,8 +176,15 @@ def main():
 
 
 def _dump(results):
+    """Merge this run's cases into the JSON (the cases not rerun are kept)."""
+    try:
+        with open(RESULT) as fh:
+            merged = json.load(fh)
+    except (OSError, ValueError):
+        merged = {}
+    merged.update(results)
     with open(RESULT, "w") as fh:
-        json.dump(results, fh, indent=1, default=float)
+        json.dump(merged, fh, indent=1, default=float)
 
 
 if __name__ == "__main__":

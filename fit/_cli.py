@@ -45,6 +45,8 @@ def crank(
     noise: float = typer.Option(1.0, help="Speed noise (rad/s) weighting the residual."),
     substeps: int = typer.Option(1, help="Integration steps per recorded sample."),
     max_steps: int = typer.Option(100, help="LM iterations at most."),
+    average_cycles: int = typer.Option(None, help="Ensemble-average each point's record into "
+                                       "runs of this many cycles (long noisy records)."),
     plot: str = typer.Option(None, help="Measured-vs-fitted plot (default: OUT with .png)."),
     x64: bool = typer.Option(True, help="Fit in float64."),
 ):
@@ -68,6 +70,7 @@ def crank(
         with console.status(f"fitting {start.crank.n_masses}-mass crank train ({method})"):
             fitted, rep = identify_crank(start, ds, method=method, signals=sig, noise_rad_s=noise,
                                          substeps=substeps, max_steps=max_steps,
+                                         average_cycles=average_cycles,
                                          progress=method == "optax")
     except ValueError as e:
         _fail(str(e))
@@ -75,7 +78,8 @@ def crank(
     console.print(rep.summary())
     console.print(f"final residual (RMS, noise units): {rep.final_residual:.4g}; wrote {out}")
     path = plot or os.path.splitext(out)[0] + ".png"
-    cases, init = crank_cases(fitted, ds, signals=sig, noise_rad_s=noise, substeps=substeps)
+    cases, init = crank_cases(fitted, ds, signals=sig, noise_rad_s=noise, substeps=substeps,
+                              average_cycles=average_cycles)
     _crank_plot(path, np.asarray(cases.measured[0]), init, rep, fitted, cases, sig)
     console.print(f"plot: {path}")
 

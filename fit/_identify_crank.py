@@ -280,8 +280,8 @@ def identify_crank(spec, data, *, method="lm", signals=("sensor", "encoder"), no
       points are fitted jointly), holding `pressure`, `crank_angle_deg` and the speeds named by
       `signals` ("sensor": `omega` at `spec.crank.sensor_mass`, "encoder": `encoder_omega` at
       `spec.crank.encoder_mass`); `load_torque` is used as the starting load when present.
-    - `method`: "lm" (optimistix Levenberg-Marquardt, the paper's method) or "optax" (Adam
-      through `fit.train`, `optimizer=` and `steps=`).
+    - `method`: "lm" (optimistix Levenberg-Marquardt, the paper's method) or "optax" (default
+      `optax.lbfgs()` through `fit.train`; `optimizer=` and `steps=`).
     - `noise_rad_s`: the speed noise of each signal (weights the residual).
     - `substeps`: integration steps per recorded sample (pressure interpolated between samples);
       use the simulator's `output_step_deg / step_deg` for simulated data.
@@ -344,7 +344,9 @@ def identify_crank(spec, data, *, method="lm", signals=("sensor", "encoder"), no
 
         from ._train import train
 
-        opt = optax.adam(3e-2) if optimizer is None else optimizer
+        # L-BFGS (zoom line search): on this ill-conditioned problem it ends with an 8x lower
+        # residual than Adam in the same 800 steps (benchmarks/fit_crank.py)
+        opt = optax.lbfgs() if optimizer is None else optimizer
         plain = _Scaled(problem, y0, scale, plain=True)
         u, train_report = train(u0, lambda q, _: jnp.sum(plain(q, args) ** 2),
                                 {"dummy": jnp.zeros((1,))}, optimizer=opt, steps=steps,

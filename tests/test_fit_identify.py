@@ -13,7 +13,7 @@ import fit
 import jaxengine as je
 from fit._crank_model import flatten_own_axis
 from fit._cylinder_model import ClosedCycle, angle_tables, pressure_trace
-from fit._identify_crank import _Problem, crank_cases, crank_values
+from fit._identify_crank import _Problem, _window_mean, crank_cases, crank_values
 
 
 @pytest.fixture(scope="module")
@@ -57,6 +57,17 @@ def test_crank_model_reproduces_simulator(one_cyl):
     r = np.asarray(prob.residual(y, (cases, jnp.asarray(init["omega"]))))
     ripple = float(np.ptp(np.asarray(res.omega)))
     assert np.abs(r).max() < 2e-3 * ripple
+
+
+def test_window_mean_averages_consecutive_runs():
+    p = np.arange(4 * 3, dtype=float).reshape(1, 4, 1, 3)  # 1 point, 4 cycles, 1 cyl, 3 samples
+    m = np.arange(4 * 3, dtype=float).reshape(1, 4, 3) * 2
+    pa, (ma,), load, k = _window_mean(p, [m], np.arange(4.0), 2)
+    assert pa.shape == (1, 2, 1, 3) and k == 3 and load.shape == (1, 2)
+    np.testing.assert_allclose(pa[0, 0, 0], p[0, :3, 0].mean(0))  # cycles 0..2 in slot 0
+    np.testing.assert_allclose(ma[0, 1], m[0, 1:].mean(0))  # cycles 1..3 in slot 1
+    with pytest.raises(ValueError, match="average_cycles"):
+        _window_mean(p, [m], None, 5)
 
 
 def test_crank_predictor_pressure_matches_simulator_better(one_cyl):
