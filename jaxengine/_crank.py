@@ -5,6 +5,7 @@ J_i + m_B r^2 + m_A x'(theta_i)^2 and mass torque -m_A x'(theta_i) x''(theta_i) 
 the piston displacement; springs and dampers join neighbours in a free-free chain, so K 1 = C 1 = 0.
 """
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -33,7 +34,31 @@ def solve_tridiagonal(diag, off, rhs):
     """Solve the symmetric tridiagonal system (diag, off) x = rhs (Thomas algorithm).
 
     Unrolled over the few masses so XLA fuses it into element-wise work: no LU call per step.
+    Wrapped in `lax.custom_linear_solve` (symmetric): forward and reverse mode differentiate
+    the solve, not the elimination, so the adjoint is one more Thomas solve with the same
+    matrix (A^-T = A^-1) plus the cotangent of A through the tridiagonal mat-vec.
     """
+
+    def matvec(x):
+        return diag * x + _shift_down(off * x[..., 1:]) + _shift_up(off * x[..., :-1])
+
+    def solve(_, b):
+        return _thomas(jax.lax.stop_gradient(diag), jax.lax.stop_gradient(off), b)
+
+    return jax.lax.custom_linear_solve(matvec, rhs, solve, symmetric=True)
+
+
+def _shift_down(v):
+    """[..., n-1] -> [..., n]: v padded with a zero at the end (row i gets off_i x_{i+1})."""
+    return jnp.concatenate([v, jnp.zeros_like(v[..., :1])], -1)
+
+
+def _shift_up(v):
+    """[..., n-1] -> [..., n]: v padded with a zero at the start (row i gets off_{i-1} x_{i-1})."""
+    return jnp.concatenate([jnp.zeros_like(v[..., :1]), v], -1)
+
+
+def _thomas(diag, off, rhs):
     n = diag.shape[-1]
     c_prime = []
     d_prime = []

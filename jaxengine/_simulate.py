@@ -239,6 +239,7 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, schedule, solver, 
     ang_first = jax.tree_util.tree_map(lambda t: t[0], table)
     volume_out = ang_start.volume[:, 0]  # [n_out, n_cyl] on cylinder 1's axis
     dvolume_out = ang_start.dvolume[:, 0]
+    spec = _lane_spec(spec, op)  # after the tables: they stay unbatched
     cond = cond_warm = _conditions(spec, op)
     ref = spec.crank.load_mass
     inertia_total = jnp.sum(mean_inertia(spec)) + spec.dynamometer.inertia
@@ -342,13 +343,16 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, schedule, solver, 
         code = jnp.where(~finite, 1, jnp.where(~positive, 2, jnp.where(stalled, 3, 0)))
         result = jnp.maximum(result, code)
         # energy bookkeeping (closure checks)
-        u0 = thermo.internal_energy(spec.gas, y0.cylinders.temperature, y0.cylinders.burned_fraction)
-        u1 = thermo.internal_energy(spec.gas, y1.cylinders.temperature, y1.cylinders.burned_fraction)
+        u0 = thermo.internal_energy(spec.gas, y0.cylinders.temperature,
+                                    y0.cylinders.burned_fraction)
+        u1 = thermo.internal_energy(spec.gas, y1.cylinders.temperature,
+                                    y1.cylinders.burned_fraction)
         ke0, pe0 = _kinetic_potential(spec, cond, cyc, ang_first, y0)
         ke1, pe1 = _kinetic_potential(spec, cond, cyc, ang_first, y1)
         c1 = y1.cylinders
-        fuel = (c1.heat_released / (spec.combustion.efficiency * spec.combustion.lower_heating_value)
-                if spec.combustion.kind == "ci" and flags.combustion else jnp.zeros_like(c1.mass))
+        lhv = spec.combustion.efficiency * spec.combustion.lower_heating_value
+        fuel = (c1.heat_released / lhv if spec.combustion.kind == "ci" and flags.combustion
+                else jnp.zeros_like(c1.mass))
         energy = CycleEnergy(
             heat_released=c1.heat_released, work=c1.work, wall_heat=c1.wall_heat,
             enthalpy_in=c1.enthalpy_in, enthalpy_out=c1.enthalpy_out, mass_in=c1.mass_in,
@@ -406,6 +410,19 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, schedule, solver, 
     return _assemble(spec, static, fresh_heat[:static.n_cycles, None], recs, w_all, loads,
                      durations, energy, result,
                      volume_out, dvolume_out, n_out)
+
+
+def _lane_spec(spec, op):
+    """The spec's arrays given the batch axis of the operating point (plus zero times the speed).
+
+    Under `vmap`, reverse mode then accumulates each spec cotangent per lane inside the step
+    scan and sums over the batch once at the end, instead of a cross-lane reduction of every
+    spec array at every step. Values (and results) are unchanged; the angle tables are built
+    from the spec before this, so they stay unbatched.
+    """
+    zero = 0.0 * op.speed_rpm
+    return jax.tree_util.tree_map(
+        lambda x: x + zero.astype(x.dtype) if eqx.is_inexact_array(x) else x, spec)
 
 
 def _per_cylinder(w, n_cyl):

@@ -106,8 +106,9 @@ def _mfb50_from_state(res):
 
 # At 600 rpm the valve flows are stiff (the cylinder equalises with the manifold within a
 # fraction of a degree) and 0.5 -> 0.25 deg moves pmax by 0.11 %: the test needs 0.25 deg there.
+# At 6000 rpm 1 deg -> 0.5 deg passes (pmax 0.01 %, pmax angle 0.013 deg): the benchmark's step.
 @pytest.mark.parametrize("engine, speed_rpm, step", [
-    ("si-1cyl", 600.0, 0.25), ("dmb-i4", 6000.0, 0.5),
+    ("si-1cyl", 600.0, 0.25), ("dmb-i4", 6000.0, 1.0),
     pytest.param("dmb-i4", 600.0, 0.25, marks=pytest.mark.slow),
 ])
 def test_step_convergence(engine, speed_rpm, step):
