@@ -119,7 +119,7 @@ def test_crank_gradient_matches_finite_differences(one_cyl):
     def loss(z):
         y = {"z": z, "twist": jnp.zeros((1, n)), "domega": jnp.zeros((1, n)),
              "load": jnp.asarray(init["load"])}
-        return jnp.sum(prob.residual(y, args) ** 2)
+        return jnp.sum(prob.residual_plain(y, args) ** 2)  # reverse mode, as the optax path
 
     z = jnp.array([0.05, -0.03, 0.02, 0.1])
     g = jax.grad(loss)(z)
