@@ -8,7 +8,14 @@ without vmap (both timed on a subsample and extrapolated). Gradient: reverse mod
 IMEP of a 100-cycle batch w.r.t. spec parameters, as a ratio to the forward pass, with XLA's
 temp-buffer size. Writes benchmarks/results/simulate_throughput.json.
 
-Run: python benchmarks/simulate_throughput.py [--quick]
+The batch runs on every CPU core: the child process exposes the cores as XLA host devices
+(`--xla_force_host_platform_device_count`, set before jax is imported) and shards the operating
+points across them (a `NamedSharding` on the batch axis), as a user would on a multi-core
+machine; XLA-CPU otherwise runs these small element-wise kernels on one core. The baselines
+and the gradient run on one device. CPU seconds (`process_time`) are recorded beside wall time
+because the machine may be shared.
+
+Run: python benchmarks/simulate_throughput.py [--quick] [--devices N]
 """
 
 import argparse
@@ -24,7 +31,9 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 
-def _child(dtype: str, quick: bool) -> dict:
+def _child(dtype: str, quick: bool, devices: int, gradient: bool = True) -> dict:
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                               + f" --xla_force_host_platform_device_count={devices}")
     import jax
 
     if dtype == "float64":
@@ -33,13 +42,17 @@ def _child(dtype: str, quick: bool) -> dict:
     import equinox as eqx
     import jax.numpy as jnp
     import numpy as np
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
     import jaxengine as je
 
     spec = je.presets.get("dmb-i4")
+    devs = jax.devices()
+    batch = NamedSharding(Mesh(np.array(devs), ("batch",)), PartitionSpec("batch"))
     out = {"dtype": dtype, "jax": jax.__version__, "diffrax": diffrax.__version__,
-           "device": str(jax.devices()[0]), "runs": []}
-    steps = {600.0: 0.25, 2000.0: 0.5, 6000.0: 0.5}  # the steps the convergence test needs
+           "device": str(devs[0]), "devices": len(devs), "runs": []}
+    # the steps the convergence test passes with (tests/test_simulator_physics.py)
+    steps = {600.0: 0.25, 2000.0: 0.5, 6000.0: 1.0}
     n_cycles = 20  # recorded cycles per operating point (paper 002 records 50)
     warmup = 3
     sizes = (1000,) if quick else (1000, 10000)
@@ -58,22 +71,24 @@ def _child(dtype: str, quick: bool) -> dict:
                     warmup_cycles=warmup))(ops, keys)
                 return res.pressure, res.omega, res.result
 
-            # batches larger than 5,000 cycles run in chunks of 5,000 (memory), as a user would
-            chunk = min(n_ops, 250)
+            # chunks of 250 operating points per core (5,000 cycles: memory), as a user would
+            chunk = min(n_ops, 250 * len(devs))
+            put = lambda i: jax.device_put(
+                (jax.tree_util.tree_map(lambda x: x[i:i + chunk], ops), keys[i:i + chunk]), batch)
             t0 = time.perf_counter()
-            jax.block_until_ready(run(jax.tree_util.tree_map(lambda x: x[:chunk], ops),
-                                      keys[:chunk]))
+            jax.block_until_ready(run(*put(0)))
             compile_s = time.perf_counter() - t0
             t0 = time.perf_counter()
+            c0 = time.process_time()
             codes = []
             for i in range(0, n_ops, chunk):
-                sub = jax.tree_util.tree_map(lambda x: x[i:i + chunk], ops)
-                p, w, code = run(sub, keys[i:i + chunk])
+                p, w, code = run(*put(i))
                 codes.append(np.asarray(code))
             jax.block_until_ready(p)
             run_s = time.perf_counter() - t0
+            cpu_s = time.process_time() - c0
             entry = {"speed_rpm": rpm, "step_deg": step, "cycles": total,
-                     "compile_plus_first_chunk_s": compile_s, "run_s": run_s,
+                     "compile_plus_first_chunk_s": compile_s, "run_s": run_s, "cpu_s": cpu_s,
                      "cycles_per_s": total / run_s,
                      "simulated_cycles_per_s": n_ops * (n_cycles + warmup + 1) / run_s,
                      "failed_ops": int(np.sum(np.concatenate(codes) != 0))}
@@ -128,24 +143,40 @@ def _child(dtype: str, quick: bool) -> dict:
     print("loop", out["python_loop"], flush=True)
 
     # --- gradient cost: 10 ops x 10 cycles (shared with benchmarks/gradient_cost.py) ------
-    from gradient_cost import measure
+    if gradient:
+        from gradient_cost import measure
 
-    out["gradient"] = measure()
-    print("gradient", out["gradient"], flush=True)
+        out["gradient"] = measure()
+        print("gradient", out["gradient"], flush=True)
     return out
 
 
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true", help="1,000-cycle batches only")
+    parser.add_argument("--devices", type=int, default=os.cpu_count(),
+                        help="XLA host devices to shard the batch over (default: the CPU cores)")
+    parser.add_argument("--skip-gradient", action="store_true",
+                        help="take the gradient cost from results/gradient_cost.json (float32)")
+    parser.add_argument("--dtypes", default="float32,float64",
+                        help="comma-separated; a dtype left out keeps its previous result, marked")
     parser.add_argument("--child", choices=["float32", "float64"])
     args = parser.parse_args()
     if args.child:
-        print("RESULT " + json.dumps(_child(args.child, args.quick)))
+        print("RESULT " + json.dumps(_child(args.child, args.quick, args.devices,
+                                            not args.skip_gradient)))
         return
-    results = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count()}
+    results = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+               "load_average_at_start": os.getloadavg()}
+    previous = HERE / "results" / "simulate_throughput.json"
     for dtype in ("float32", "float64"):
-        cmd = [sys.executable, __file__, "--child", dtype] + (["--quick"] if args.quick else [])
+        if dtype not in args.dtypes.split(","):
+            old = json.loads(previous.read_text())[dtype]
+            old.setdefault("note", "not rerun in this run: the previous result, kept as it was")
+            results[dtype] = old
+            continue
+        cmd = [sys.executable, __file__, "--child", dtype, "--devices", str(args.devices)] + (
+            ["--quick"] if args.quick else []) + (["--skip-gradient"] if args.skip_gradient else [])
         proc = subprocess.run(cmd, capture_output=True, text=True)
         sys.stdout.write(proc.stdout[-4000:])
         if proc.returncode != 0:
@@ -154,10 +185,16 @@ def main():
         line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")][-1]
         results[dtype] = json.loads(line[len("RESULT "):])
     f32 = results["float32"]
+    if args.skip_gradient:
+        f32["gradient"] = json.loads((HERE / "results" / "gradient_cost.json").read_text())
+        f32["gradient"]["source"] = "benchmarks/results/gradient_cost.json"
     at2000 = [r for r in f32["runs"] if r["speed_rpm"] == 2000.0]
     best = max(r["cycles_per_s"] for r in at2000)
+    results["load_average_at_end"] = os.getloadavg()
     results["summary"] = {
         "float32_cycles_per_s_2000rpm": best,
+        "float32_cycles_per_s_6000rpm": max(r["cycles_per_s"] for r in f32["runs"]
+                                            if r["speed_rpm"] == 6000.0),
         "speedup_vs_scipy": best / f32["scipy_solve_ivp"]["cycles_per_s"],
         "speedup_vs_python_loop": best / f32["python_loop"]["cycles_per_s"],
         "gradient_ratio": f32["gradient"]["ratio"],
