@@ -207,3 +207,26 @@ def test_schedule_is_a_transient_that_carries_state():
     assert speed[-1] < 2500.0  # with the dynamometer's lag: state is carried, not reset
     with pytest.raises(ValueError, match="schedule"):
         je.simulate(SPEC, first, n_cycles=n + 1, key=KEY, schedule=sched)
+
+
+def test_tridiagonal_solve_derivatives_match_a_dense_solve():
+    """The crank solve's custom_linear_solve adjoint and tangent equal a dense solve's."""
+    from jaxengine._crank import solve_tridiagonal
+
+    rng = np.random.default_rng(0)
+    d = jnp.asarray(rng.uniform(3.0, 4.0, (5, 6)))
+    o = jnp.asarray(rng.uniform(-1.0, 1.0, (5, 5)))
+    b = jnp.asarray(rng.normal(size=(5, 6)))
+    dense = jax.vmap(lambda d, o, b: jnp.linalg.solve(
+        jnp.diag(d) + jnp.diag(o, 1) + jnp.diag(o, -1), b))
+
+    def loss(solve):
+        return lambda d, o, b: jnp.sum(jnp.sin(solve(d, o, b)))
+
+    np.testing.assert_allclose(solve_tridiagonal(d, o, b), dense(d, o, b), atol=1e-12)
+    for g, g_ref in zip(jax.grad(loss(solve_tridiagonal), (0, 1, 2))(d, o, b),
+                        jax.grad(loss(dense), (0, 1, 2))(d, o, b)):
+        np.testing.assert_allclose(g, g_ref, atol=1e-12)
+    t = (jnp.ones_like(d), -jnp.ones_like(o), jnp.ones_like(b))
+    np.testing.assert_allclose(jax.jvp(loss(solve_tridiagonal), (d, o, b), t)[1],
+                               jax.jvp(loss(dense), (d, o, b), t)[1], atol=1e-12)
