@@ -1,9 +1,10 @@
 """Wiebe identification from cylinder pressure (issue 5): accuracy and speed.
 
 Data: `je.simulate` of dmb-i4 over a small speed/load grid (1 deg output, 0.5 deg steps),
-true Wiebe laws from the result. Accuracy: noise-free start/duration errors (as on a bench, the
-throws taken as rigid with the flywheel axis the pressure is sampled on; and with the throws'
-true torsional twist passed in, which isolates that one model difference), and MFB10/50/90
+true Wiebe laws from the result (hidden from the fit). Accuracy: noise-free start/duration
+errors (as on a bench, the throws taken as rigid with the flywheel axis the pressure is sampled
+on; and with the throws' true torsional twist passed in, which isolates that one model
+difference), and MFB10/50/90
 errors with 2 kPa white transducer noise. Speed: `fit.identify_wiebe` on 1,000 engine cycles
 (4,000 cylinder traces), compile timed apart, against the baselines a user would write:
 `scipy.optimize.least_squares` with its finite-difference Jacobian on a numpy residual (the same
@@ -226,6 +227,12 @@ def main():
                 "duration_deg": stats(wf.wiebe.duration_deg - tw.duration_deg),
                 "mfb50_deg": stats(wf.mfb50_deg - res.mfb50_deg),
                 "energy_rel": stats(wf.wiebe.energy_j / tw.energy_j - 1),
+                # the record's last cycle: the later cylinders' windows run past its end, where
+                # the speed (and the twist above) repeat the last cycle (an approximation)
+                "start_deg_without_last_cycle": stats(
+                    (wf.wiebe.start_deg - tw.start_deg)[:, :-1]),
+                "duration_deg_without_last_cycle": stats(
+                    (wf.wiebe.duration_deg - tw.duration_deg)[:, :-1]),
             }
         noisy = eqx.tree_at(lambda r: r.pressure, res, res.pressure + 2e3 * jax.random.normal(
             jax.random.key(7), res.pressure.shape))

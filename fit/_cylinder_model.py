@@ -1,13 +1,19 @@
 """Closed-cycle single-zone cylinder model (IVC..EVO): pressure from a Wiebe law.
 
 The simulator's cylinder (`jaxengine._dynamics`) with the valves shut: the spec's two-component
-gas with c_p(T) polynomials, Woschni wall heat, and the burned fraction following the Wiebe law
-exactly, so only the temperature is integrated (Heun, as the simulator's W-method does on the
-thermodynamic states). Spark ignition: the trapped mass m is constant and
-f = f0 + (1 - f0) x_b, heat E dx_b. Compression ignition: the injected fuel E x_b / (eta LHV)
-adds mass, burning it with its stoichiometric air adds (1 + AFR_st) times as much burned gas.
+gas with c_p(T) polynomials, Woschni wall heat, and temperature, mass and burned fraction
+integrated together by Heun's method on the simulator's grid, as its W-method does on the
+thermodynamic states. Spark ignition: the trapped mass m is constant and the Wiebe hazard burns
+the fresh charge, df = (1 - f) h(theta) dtheta, heat E/(1 - f0) df (E the released energy).
+Compression ignition: the injected fuel dQ / (eta LHV) adds mass, burning it with its
+stoichiometric air adds (1 + AFR_st) times as much burned gas.
 
     m c_v dT = dQ - dQ_wall - p dV - u dm - m (du/df) df          (first law, d per radian)
+
+The independent variable is the flywheel angle phi the pressure is sampled on. As in the
+simulator (`jaxengine._dynamics`), the throw lags it by the twist: V = V(theta) + dV/dtheta tw,
+dV/dphi = A (dx/dtheta + d2x/dtheta2 tw) (1 + dtw/dphi), burn rate times (1 + dtw/dphi); wall heat
+per radian divides by the instantaneous flywheel speed; Woschni's piston speed is the set speed's.
 """
 
 import math
@@ -31,7 +37,9 @@ class ClosedCycle(eqx.Module):
     `residual` (burned fraction) at IVC; `omega` (rad/s) the mean speed; `intake_pressure` (Pa)
     and `intake_temperature` (K) the Woschni reference state; `twist` (rad) the torsional twist
     of the cylinder's throw against the axis the pressure was sampled on (the volume is
-    V(theta) + dV/dtheta * twist, as in the simulator).
+    V(theta) + dV/dtheta * twist, as in the simulator). Optional: `speed` the measured
+    flywheel speed per angle, `twist_rate` and `dvolume_rate` (the throw's own speed and
+    the lever's change with twist), `piston_speed` the set speed's mean piston speed.
     """
 
     theta: jax.Array  # [n] deg, own axis
@@ -46,6 +54,18 @@ class ClosedCycle(eqx.Module):
     intake_temperature: jax.Array
     twist: jax.Array  # [n] rad, the throw's lag behind the measuring axis (0 if unknown)
     substeps: int = eqx.field(static=True)
+    speed: jax.Array | None = None  # [n] rad/s instantaneous flywheel speed (None: omega)
+    twist_rate: jax.Array | None = None  # [n] d twist / d phi (None: 0)
+    dvolume_rate: jax.Array | None = None  # [n] A d2x/dtheta2 (m^3/rad^2; None: 0)
+    piston_speed: jax.Array | None = None  # m/s, Woschni's mean piston speed (None: from omega)
+
+
+def dvolume_rate(spec, theta_deg):
+    """A d2x/dtheta2 (m^3/rad^2) at own angles theta_deg [n]: dV/dtheta's change with twist."""
+    g = spec.geometry
+    _, _, ddx = kinematics.piston_derivatives(theta_deg, stroke=g.stroke, conrod=g.conrod,
+                                              pin_offset=g.pin_offset)
+    return g.piston_area * ddx
 
 
 def angle_tables(spec, theta_deg):
@@ -64,6 +84,19 @@ def angle_tables(spec, theta_deg):
     wall = 2.2 * area + jnp.pi * g.bore * (x + vc / area)
     ratio = (v_bdc / volume) ** spec.heat_transfer.polytropic_index_motored
     return volume, area * dx, wall, ratio
+
+
+def _hazard(spec, theta, prm):
+    """Wiebe hazard a (m+1) u^m / duration (per deg) of the single SI law (`hazard_rate`), cut
+    at u = 1.5 as in the simulator (past that it only grows and makes Heun's step unstable)."""
+    u = (theta - prm[0]) / prm[1]
+    h = spec.combustion.wiebe_a * (prm[2] + 1) / prm[1] * _safe_power(u, prm[2])
+    return jnp.where(u < 1.5, h, 0.0)
+
+
+def _safe_power(u, exponent):
+    positive = u > 0
+    return jnp.where(positive, jnp.exp(exponent * jnp.log(jnp.where(positive, u, 1.0))), 0.0)
 
 
 def _burn(spec, theta, prm):
@@ -91,35 +124,34 @@ def pressure_trace(spec, cyc: ClosedCycle, prm, p0):
     g = spec.geometry
     c = spec.combustion
     energy = prm[3]
-    x_b, rate = _burn(spec, cyc.theta, prm)
-    rate = rate / DEG  # per rad
-    if c.kind == "si":
-        mass = jnp.full_like(x_b, 1.0) * cyc.mass
-        dmass = jnp.zeros_like(x_b)
-        f = cyc.residual + (1 - cyc.residual) * x_b
-        df = (1 - cyc.residual) * rate
-    else:
-        per_j = 1.0 / (c.efficiency * c.lower_heating_value)
-        mass = cyc.mass + energy * x_b * per_j
-        dmass = energy * rate * per_j
-        burned = cyc.residual * cyc.mass + energy * x_b * per_j * (1 + c.afr_stoich)
-        f = burned / mass
-        df = (energy * rate * per_j * (1 + c.afr_stoich) - f * dmass) / mass
-    heat = energy * rate
-    piston_speed = 2 * g.stroke * cyc.omega / (2 * math.pi)
-    v_bdc = cyc.volume[0] * 0 + (kinematics.clearance_volume(
+    n = cyc.theta.shape[0]
+    ones = jnp.ones((n,), cyc.volume.dtype)
+    twist = cyc.twist * ones
+    rate_c = ones if cyc.twist_rate is None else 1.0 + cyc.twist_rate  # omega_throw / omega
+    speed = cyc.omega * ones if cyc.speed is None else cyc.speed
+    dv_rate = 0.0 * ones if cyc.dvolume_rate is None else cyc.dvolume_rate
+    volume = cyc.volume + cyc.dvolume * twist
+    dvol = (cyc.dvolume + dv_rate * twist) * rate_c  # dV/dphi (m^3/rad)
+    if c.kind == "si":  # Wiebe hazard (per rad of phi)
+        burn = _hazard(spec, cyc.theta, prm) / DEG * rate_c
+    else:  # dQ/dphi (J/rad)
+        burn = energy * _burn(spec, cyc.theta, prm)[1] / DEG * rate_c
+    piston_speed = (2 * g.stroke * cyc.omega / (2 * math.pi) if cyc.piston_speed is None
+                    else cyc.piston_speed)
+    v_bdc = kinematics.clearance_volume(
         bore=g.bore, stroke=g.stroke, conrod=g.conrod, compression_ratio=g.compression_ratio,
-        pin_offset=g.pin_offset) + g.displacement)
-    volume = cyc.volume + cyc.dvolume * cyc.twist
-    r0 = thermo.gas_constant(gas, f[0])
-    t0 = p0 * volume[0] / (mass[0] * r0)
-
+        pin_offset=g.pin_offset) + g.displacement
+    f0 = cyc.residual
+    m0 = cyc.mass
+    t0 = p0 * volume[0] / (m0 * thermo.gas_constant(gas, f0))
     pm = cyc.intake_pressure * cyc.motored_ratio
     # per-angle inputs as scan slices (no indexing of closed-over arrays inside the loop)
-    table = (f, df, mass, dmass, heat, volume, cyc.dvolume, cyc.wall_area, pm)
+    table = (burn, volume, dvol, cyc.wall_area, pm, speed)
+    per_j = 1.0 / (c.efficiency * c.lower_heating_value)
 
-    def rhs(row, T):
-        f_i, df_i, m_i, dm_i, q_i, v_i, dv_i, a_i, pm_i = row
+    def rhs(row, y):
+        b_i, v_i, dv_i, a_i, pm_i, om_i = row
+        T, m_i, f_i = y
         R = thermo.gas_constant(gas, f_i)
         p = m_i * R * T / v_i
         cpf, cpb = thermo.cp_components(gas, T)
@@ -128,24 +160,33 @@ def pressure_trace(spec, cyc: ClosedCycle, prm, p0):
         cv = cpf + f_i * (cpb - cpf) - R
         u = h - R * T
         du_df = (hb - hf) - (gas.gas_constant_burned - gas.gas_constant_fresh) * T
+        if c.kind == "si":  # the hazard burns the fresh charge m (1 - f), as the simulator
+            df = (1 - f_i) * b_i
+            q_i = energy / (1 - cyc.residual) * df
+            dm = jnp.zeros_like(T)
+        else:
+            q_i = b_i
+            dm = q_i * per_j
+            df = (dm * (1 + c.afr_stoich) - f_i * dm) / m_i
         w = woschni_velocity(ht.c1_compression, piston_speed, ht.c2_combustion, g.displacement,
                              cyc.intake_temperature, cyc.intake_pressure, v_bdc, p, pm_i)
         hcoef = woschni_coefficient(ht, g.bore, p, T, w)
-        wall = hcoef * a_i * (T - ht.wall_temperature) / cyc.omega
+        wall = hcoef * a_i * (T - ht.wall_temperature) / om_i
         dU = q_i - wall - p * dv_i
-        return (dU - u * dm_i - m_i * du_df * df_i) / (m_i * cv), p
+        return jnp.stack([(dU - u * dm - m_i * du_df * df) / (m_i * cv), dm, df]), p
 
     h = (cyc.theta[1] - cyc.theta[0]) * DEG
 
-    def body(T, rows):
+    def body(y, rows):
         r0, r1 = rows
-        d0, p = rhs(r0, T)
-        d1, _ = rhs(r1, T + h * d0)
-        return T + 0.5 * h * (d0 + d1), p
+        d0, p = rhs(r0, y)
+        d1, _ = rhs(r1, y + h * d0)
+        return y + 0.5 * h * (d0 + d1), p
 
     first = jax.tree_util.tree_map(lambda a: a[:-1], table)
     second = jax.tree_util.tree_map(lambda a: a[1:], table)
-    t_end, ps = jax.lax.scan(body, t0, (first, second))
-    _, p_end = rhs(jax.tree_util.tree_map(lambda a: a[-1], table), t_end)
+    y0 = jnp.stack([t0, m0 * jnp.ones_like(t0), f0 * jnp.ones_like(t0)])
+    y_end, ps = jax.lax.scan(body, y0, (first, second))
+    _, p_end = rhs(jax.tree_util.tree_map(lambda a: a[-1], table), y_end)
     ps = jnp.concatenate([ps, p_end[None]])
     return ps[::cyc.substeps]

@@ -18,7 +18,7 @@ import jaxengine as je
 from jaxengine import kinematics
 from jaxengine._combustion import single_wiebe
 
-from ._cylinder_model import ClosedCycle, angle_tables, pressure_trace
+from ._cylinder_model import ClosedCycle, angle_tables, dvolume_rate, pressure_trace
 from ._data import require, result_and_ops, with_op_axis
 
 
@@ -189,21 +189,54 @@ def pressure_cases(spec, data, *, substeps=2, ops=None, twist_rad=None, window_s
         mass = pressure[..., i0] * volume_grid[i0] / (287.0 * (t_im + 40.0))
     meas = jnp.asarray(pressure[..., i0:i1 + 1].reshape(-1, i1 - i0 + 1))
     n_tr = meas.shape[0]
+    x_c = np.arange(i1 - i0 + 1)
+    x_f = np.arange(th_fine.shape[0]) / substeps
+    fine = lambda a: jnp.asarray(np.stack([np.interp(x_f, x_c, t) for t in a]))
     if twist_rad is None:
         twist = jnp.zeros((n_tr, th_fine.shape[0]))
-    else:
-        tw = np.broadcast_to(np.asarray(twist_rad, float), pressure.shape)[..., i0:i1 + 1]
-        tw = tw.reshape(n_tr, -1)
-        x_c = np.arange(tw.shape[1])
-        x_f = np.arange(th_fine.shape[0]) / substeps
-        twist = jnp.asarray(np.stack([np.interp(x_f, x_c, t) for t in tw]))
+        twist_rate = None
+    else:  # the throw's own speed: omega_throw / omega = 1 + d twist / d phi
+        tw_all = np.broadcast_to(np.asarray(twist_rad, float), pressure.shape)
+        rate_all = np.gradient(tw_all, np.deg2rad(theta[1] - theta[0]), axis=-1)
+        twist = fine(tw_all[..., i0:i1 + 1].reshape(n_tr, -1))
+        twist_rate = fine(rate_all[..., i0:i1 + 1].reshape(n_tr, -1))
+    # instantaneous flywheel speed on each cylinder's own axis (wall heat per radian)
+    speed = own_axis_speed(spec, result, lead, theta)
+    speed = None if speed is None else fine(speed[..., i0:i1 + 1].reshape(n_tr, -1))
+    # Woschni's mean piston speed from the set speed (the operating point), else the measured
+    set_rpm = rpm if rpm is not None else omega * 30 / math.pi
+    piston_speed = 2 * spec.geometry.stroke * set_rpm / 60
     flat = lambda a: jnp.asarray(np.asarray(a, float).reshape(-1))
     cyc = ClosedCycle(theta=jnp.asarray(th_fine), volume=vol, dvolume=dvol, wall_area=wall,
                       motored_ratio=ratio, mass=flat(mass), residual=flat(residual),
                       omega=flat(omega), intake_pressure=flat(p_im),
-                      intake_temperature=flat(t_im), twist=twist, substeps=int(substeps))
+                      intake_temperature=flat(t_im), twist=twist, substeps=int(substeps),
+                      speed=speed, twist_rate=twist_rate,
+                      dvolume_rate=dvolume_rate(spec, jnp.asarray(th_fine)),
+                      piston_speed=flat(np.broadcast_to(piston_speed, lead)))
     return dict(cyc=cyc, meas=meas, lead=lead, theta=theta, i0=i0, i1=i1, pressure=pressure,
                 volume=volume_grid, rpm=omega * 30 / math.pi, mass=mass)
+
+
+def own_axis_speed(spec, result, lead, theta):
+    """The recorded flywheel speed `omega` [.., n_cycles, S] (cylinder 1's axis) on each
+    cylinder's own axis [n_ops, n_cycles, n_cyl, S], or None without it; the samples past the
+    record's end repeat its last cycle."""
+    om = getattr(result, "omega", None)
+    if om is None:
+        return None
+    om = with_op_axis(np.asarray(om, float), 2)
+    n_ops, n_cyc, s = om.shape
+    if om.shape[:2] != lead[:2] or s != theta.shape[0]:
+        return None
+    step = float(theta[1] - theta[0])
+    flat = np.concatenate([om.reshape(n_ops, -1), om[:, -1]], 1)
+    out = np.empty(lead + (s,))
+    for cyl in range(lead[2]):
+        shift = int(round(float(spec.geometry.firing_angles_deg[cyl]) / step))
+        for k in range(n_cyc):
+            out[:, k, cyl] = flat[:, k * s + shift:k * s + shift + s]
+    return out
 
 
 def initial_guess(spec, case):
@@ -237,7 +270,10 @@ def initial_guess(spec, case):
 def _fit_all(spec, cyc, meas, x0, ref, weight, iterations, tol):
     axes = ClosedCycle(theta=None, volume=None, dvolume=None, wall_area=None,
                        motored_ratio=None, mass=0, residual=0, omega=0, intake_pressure=0,
-                       intake_temperature=0, twist=0, substeps=cyc.substeps)
+                       intake_temperature=0, twist=0, substeps=cyc.substeps,
+                       speed=None if cyc.speed is None else 0,
+                       twist_rate=None if cyc.twist_rate is None else 0, dvolume_rate=None,
+                       piston_speed=0)
     fn = lambda c, m, x, r: _lm_trace(spec, c, m, x, r, weight, iterations, tol)
     return jax.vmap(fn, in_axes=(axes, 0, 0, 0))(cyc, meas, x0, ref)
 
@@ -253,7 +289,9 @@ def identify_wiebe(spec, data, *, source="pressure", noise_pa=1e3, iterations=8,
       crank train, ideally from `identify_crank`).
     - `data`: a `je.io.Dataset`, a `je.SimResult` or a batch of them: `pressure` [..., n_cycles,
       n_cyl, n] on each cylinder's own axis and `crank_angle_deg`; `trapped_mass`,
-      `residual_fraction` and `cycle_duration_s` are used when present.
+      `residual_fraction`, `cycle_duration_s` and the flywheel speed `omega` [..., n_cycles, n]
+      (wall heat per radian, as the simulator) are used when present; Woschni's piston speed
+      comes from the operating points' set speed when `ops` are known.
     - `source`: "pressure" (this function), or "speed" (`identify_wiebe_from_speed`: crank speed
       only, through the coupled model; `speed_options` go there).
     - `noise_pa`: pressure noise (scales the residual); `iterations`: LM iterations; `tol`:
@@ -262,8 +300,9 @@ def identify_wiebe(spec, data, *, source="pressure", noise_pa=1e3, iterations=8,
       starts (deg, after IVC; None: at IVC); it ends at EVO. The pressure there is fitted.
     - `twist_rad`: the throws' torsional twist on each cylinder's own axis (rad, broadcast to
       `pressure`), e.g. from the identified crank model; without it the throws are taken as
-      rigid with the measuring axis (on dmb-i4 this biases the start by up to ~0.2 deg at
-      cylinder 1, whose throw lags the flywheel by ~0.1 deg during combustion).
+      rigid with the measuring axis (on dmb-i4 this biases the start by up to ~0.55 deg;
+      cylinder 1's throw lags the flywheel by ~0.1 deg during combustion). Its angle
+      derivative gives the throw's own speed (dV/dphi and the burn rate scale with it).
 
     **Returns:** a `WiebeFit` with leading axes [n_ops, n_cycles, n_cyl].
 

@@ -177,18 +177,21 @@ def test_pressure_model_gradient_and_recovery(one_cyl):
 
 
 def test_identify_wiebe_recovers_start_duration(one_cyl):
-    """With the throw's torsional twist given, start and duration come back within 0.2 deg; as on
-    a bench (throw taken rigid with the flywheel axis) the twist biases them by ~0.3 deg."""
+    """With the throw's torsional twist given, the model is the simulator's closed cycle (burned
+    fraction by the hazard, flywheel speed, set piston speed, throw speed): start and duration
+    come back within 0.02 deg, residual < 50 Pa; as on a bench (throw taken rigid with the
+    flywheel axis) the twist biases them by ~0.3 deg."""
     spec, op, res = one_cyl
     twist = res.mass_twist[:, 0][:, None]  # one cylinder: own axis = cylinder 1's axis
     wf = fit.identify_wiebe(spec, res, ops=op, substeps=1, twist_rad=twist)
     assert wf.mfb50_deg.shape == (1, 1, 1)
     assert bool(np.all(np.asarray(wf.converged)))
-    np.testing.assert_allclose(wf.wiebe.start_deg[0], res.wiebe.start_deg, atol=0.2)
-    np.testing.assert_allclose(wf.wiebe.duration_deg[0], res.wiebe.duration_deg, atol=0.2)
+    np.testing.assert_allclose(wf.wiebe.start_deg[0], res.wiebe.start_deg, atol=0.02)
+    np.testing.assert_allclose(wf.wiebe.duration_deg[0], res.wiebe.duration_deg, atol=0.02)
+    assert float(wf.rms_pa.max()) < 50.0
     for x in (10, 50, 90):
         np.testing.assert_allclose(getattr(wf, f"mfb{x}_deg")[0], getattr(res, f"mfb{x}_deg"),
-                                   atol=0.1)
+                                   atol=0.01)
     rigid = fit.identify_wiebe(spec, res, ops=op, substeps=1)
     np.testing.assert_allclose(rigid.wiebe.start_deg[0], res.wiebe.start_deg, atol=0.4)
     np.testing.assert_allclose(rigid.mfb50_deg[0], res.mfb50_deg, atol=0.1)
