@@ -149,43 +149,45 @@ def pressure_trace(spec, cyc: ClosedCycle, prm, p0):
     table = (burn, volume, dvol, cyc.wall_area, pm, speed)
     per_j = 1.0 / (c.efficiency * c.lower_heating_value)
 
+    si = c.kind == "si"
+
     def rhs(row, y):
         b_i, v_i, dv_i, a_i, pm_i, om_i = row
-        T, m_i, f_i = y
+        T, f_i = y[0], y[-1]
+        m_i = m0 if si else y[1]  # SI: closed valves, no fuel added
         R = thermo.gas_constant(gas, f_i)
         p = m_i * R * T / v_i
         cpf, cpb = thermo.cp_components(gas, T)
         hf, hb = thermo.enthalpy_components(gas, T)
-        h = hf + f_i * (hb - hf)
         cv = cpf + f_i * (cpb - cpf) - R
-        u = h - R * T
         du_df = (hb - hf) - (gas.gas_constant_burned - gas.gas_constant_fresh) * T
-        if c.kind == "si":  # the hazard burns the fresh charge m (1 - f), as the simulator
-            df = (1 - f_i) * b_i
-            q_i = energy / (1 - cyc.residual) * df
-            dm = jnp.zeros_like(T)
-        else:
-            q_i = b_i
-            dm = q_i * per_j
-            df = (dm * (1 + c.afr_stoich) - f_i * dm) / m_i
         w = woschni_velocity(ht.c1_compression, piston_speed, ht.c2_combustion, g.displacement,
                              cyc.intake_temperature, cyc.intake_pressure, v_bdc, p, pm_i)
         hcoef = woschni_coefficient(ht, g.bore, p, T, w)
         wall = hcoef * a_i * (T - ht.wall_temperature) / om_i
-        dU = q_i - wall - p * dv_i
-        return jnp.stack([(dU - u * dm - m_i * du_df * df) / (m_i * cv), dm, df]), p
+        if si:  # the hazard burns the fresh charge m (1 - f), as the simulator
+            df = (1 - f_i) * b_i
+            dU = energy / (1 - cyc.residual) * df - wall - p * dv_i
+            return ((dU - m_i * du_df * df) / (m_i * cv), df), p
+        u = hf + f_i * (hb - hf) - R * T
+        dm = b_i * per_j
+        df = (dm * (1 + c.afr_stoich) - f_i * dm) / m_i
+        dU = b_i - wall - p * dv_i
+        return ((dU - u * dm - m_i * du_df * df) / (m_i * cv), dm, df), p
 
     h = (cyc.theta[1] - cyc.theta[0]) * DEG
+    add = lambda y, d, k: tuple(a + k * b for a, b in zip(y, d))
 
     def body(y, rows):
         r0, r1 = rows
         d0, p = rhs(r0, y)
-        d1, _ = rhs(r1, y + h * d0)
-        return y + 0.5 * h * (d0 + d1), p
+        d1, _ = rhs(r1, add(y, d0, h))
+        return tuple(a + 0.5 * h * (b + e) for a, b, e in zip(y, d0, d1)), p
 
     first = jax.tree_util.tree_map(lambda a: a[:-1], table)
     second = jax.tree_util.tree_map(lambda a: a[1:], table)
-    y0 = jnp.stack([t0, m0 * jnp.ones_like(t0), f0 * jnp.ones_like(t0)])
+    f_start = f0 * jnp.ones_like(t0)
+    y0 = (t0, f_start) if si else (t0, m0 * jnp.ones_like(t0), f_start)
     y_end, ps = jax.lax.scan(body, y0, (first, second))
     _, p_end = rhs(jax.tree_util.tree_map(lambda a: a[-1], table), y_end)
     ps = jnp.concatenate([ps, p_end[None]])
