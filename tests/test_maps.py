@@ -160,6 +160,7 @@ def test_op_keys_derive_from_seed_and_index():
         np.testing.assert_array_equal(jax.random.key_data(k[j]), want)
 
 
+@pytest.mark.slow  # ~65 s on 2 cores (two compiles and a subprocess); CI runs the fast suite
 def test_batch_sizes_and_sharding_give_identical_draws():
     """Batch sizes 1, 7, 64: the same draws and signals to the bit; sharded over 4 devices: the same
     draws, the signals to float32 rounding (float32)."""
