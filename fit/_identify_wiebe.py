@@ -319,7 +319,8 @@ def identify_wiebe(spec, data, *, source="pressure", noise_pa=1e3, iterations=8,
     if source == "speed":
         from ._wiebe_speed import identify_wiebe_from_speed
 
-        return identify_wiebe_from_speed(spec, data, ops=ops, **speed_options)
+        return identify_wiebe_from_speed(spec, data, ops=ops, iterations=iterations,
+                                         **speed_options)
     if source != "pressure":
         raise ValueError(f"source must be 'pressure' or 'speed', got {source!r}")
     if speed_options:

@@ -272,6 +272,12 @@ class _Case(eqx.Module):
     def substeps(self):
         return 1
 
+    @property
+    def pressure_stage(self):
+        """Stage-2 pressure of each step: the next modelled sample (`simulate_crank` reads it;
+        the measured-pressure fit rebuilds the simulator's predictor instead)."""
+        return self.pressure[1:]
+
 
 def pressure_errors(p_fit, p_true, crank_angle_deg):
     """R2 over each trace, pmax error (%), Ploc error (deg) per [..., n] trace pair."""
