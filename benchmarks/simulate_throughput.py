@@ -51,8 +51,9 @@ def _child(dtype: str, quick: bool, devices: int, gradient: bool = True) -> dict
     batch = NamedSharding(Mesh(np.array(devs), ("batch",)), PartitionSpec("batch"))
     out = {"dtype": dtype, "jax": jax.__version__, "diffrax": diffrax.__version__,
            "device": str(devs[0]), "devices": len(devs), "runs": []}
-    # the steps the convergence test passes with (tests/test_simulator_physics.py)
-    steps = {600.0: 0.25, 2000.0: 0.5, 6000.0: 1.0}
+    # the steps the convergence test passes with (tests/test_simulator_physics.py: halving the
+    # step changes pmax < 0.1 %, pmax angle and MFB50 < 0.02 deg)
+    steps = {600.0: 0.5, 2000.0: 1.0, 6000.0: 1.0}
     n_cycles = 20  # recorded cycles per operating point (paper 002 records 50)
     warmup = 3
     sizes = (1000,) if quick else (1000, 10000)
@@ -90,6 +91,10 @@ def _child(dtype: str, quick: bool, devices: int, gradient: bool = True) -> dict
             entry = {"speed_rpm": rpm, "step_deg": step, "cycles": total,
                      "compile_plus_first_chunk_s": compile_s, "run_s": run_s, "cpu_s": cpu_s,
                      "cycles_per_s": total / run_s,
+                     # per CPU-second of this process (all its threads): what the cores it got
+                     # did; times the devices, the wall rate on cores not shared with others
+                     "cycles_per_cpu_s": total / cpu_s,
+                     "load_average": os.getloadavg()[0],
                      "simulated_cycles_per_s": n_ops * (n_cycles + warmup + 1) / run_s,
                      "failed_ops": int(np.sum(np.concatenate(codes) != 0))}
             print(json.dumps(entry), flush=True)
@@ -129,6 +134,7 @@ def _child(dtype: str, quick: bool, devices: int, gradient: bool = True) -> dict
     print("scipy", out["scipy_solve_ivp"], flush=True)
 
     single = jax.jit(lambda o, k: je.simulate(spec, o, n_cycles=n_cycles, key=k,
+                                              step_deg=steps[2000.0],
                                               warmup_cycles=warmup).pressure)
     jax.block_until_ready(single(op, jax.random.key(0)))
     n_loop = 5
@@ -138,7 +144,7 @@ def _child(dtype: str, quick: bool, devices: int, gradient: bool = True) -> dict
                                                  jnp.asarray(0.5 + 0.1 * i)),
                                      jax.random.key(i)))
     loop_s = time.perf_counter() - t0
-    out["python_loop"] = {"ops": n_loop, "cycles_per_op": n_cycles,
+    out["python_loop"] = {"ops": n_loop, "cycles_per_op": n_cycles, "step_deg": steps[2000.0],
                           "cycles_per_s": n_loop * n_cycles / loop_s}
     print("loop", out["python_loop"], flush=True)
 
@@ -195,6 +201,9 @@ def main():
         "float32_cycles_per_s_2000rpm": best,
         "float32_cycles_per_s_6000rpm": max(r["cycles_per_s"] for r in f32["runs"]
                                             if r["speed_rpm"] == 6000.0),
+        "float32_cycles_per_s_600rpm": max(r["cycles_per_s"] for r in f32["runs"]
+                                           if r["speed_rpm"] == 600.0),
+        "float32_cycles_per_cpu_s_2000rpm": max(r.get("cycles_per_cpu_s", 0.0) for r in at2000),
         "speedup_vs_scipy": best / f32["scipy_solve_ivp"]["cycles_per_s"],
         "speedup_vs_python_loop": best / f32["python_loop"]["cycles_per_s"],
         "gradient_ratio": f32["gradient"]["ratio"],

@@ -144,6 +144,21 @@ def angle_terms(spec, theta1_deg) -> AngleTerms:
     )
 
 
+def flow_damping(z):
+    """Scale of the valve flows in a Heun step where z = h J_gas (J_gas the gas-exchange
+    stiffness, <= 0) nears Heun's stability limit z = -2.
+
+    Heun's amplification 1 + z + z^2/2 stays below 1 for -2 < z < 0, so up to -1.6 the flows are
+    untouched; below, they are scaled so that the effective z_eff = s z saturates smoothly
+    (continuous, with slope 1 at -1.6) at -1.95. Scaling a flow biases the quasi-steady pressure
+    drop of a wide-open valve by 1/s, so the damping starts as late as stability allows.
+    """
+    z0, d = 1.6, 0.35
+    x = jnp.maximum(-z - z0, 0.0)
+    z_eff = z0 + d * x / (x + d)
+    return jnp.where(x > 0.0, z_eff / jnp.maximum(-z, z0), 1.0)
+
+
 def _select(previous_flag, w_prev: Wiebe, w_cur: Wiebe) -> Wiebe:
     """Per cylinder: the previous cycle's law where the angle belongs to it (flag 0)."""
     return jax.tree_util.tree_map(lambda a, b: jnp.where(previous_flag < 0.5, a, b), w_prev, w_cur)
@@ -152,16 +167,19 @@ def _select(previous_flag, w_prev: Wiebe, w_cur: Wiebe) -> Wiebe:
 def vector_field(spec, flags: Flags, cond: Conditions, cyc: CycleInputs, ang: AngleTerms,
                  y: EngineState) -> EngineState:
     """d(state)/d(phi), phi the load-mass angle in radians."""
-    return vector_field_and_stiffness(spec, flags, cond, cyc, ang, y)[0]
+    return damped_vector_field(spec, flags, cond, cyc, ang, y)[0]
 
 
-def vector_field_and_stiffness(spec, flags, cond, cyc, ang, y):
-    """d(state)/d(phi), its valve-flow share (cylinder fields), and the gas-exchange stiffness
-    d(dm/dphi)/dm [n_cyl] (1/rad).
+def damped_vector_field(spec, flags, cond, cyc, ang, y, h=None, flow_scale=None):
+    """d(state)/d(phi) with the valve flows scaled for a Heun step, and that scale [n_cyl].
 
     With a valve wide open at low speed the cylinder pressure relaxes to the manifold's in a
-    small fraction of a degree; the stiffness, with d(mdot)/d(dp) estimated by the secant
-    mdot/|dp| and dp/dm = gamma R T / V, lets the fixed-step solver damp that mode.
+    small fraction of a degree. Given the step `h` (rad), the gas-exchange stiffness
+    J = d(dm/dphi)/dm (1/rad), with d(mdot)/d(dp) estimated by the secant mdot/|dp| and
+    dp/dm = gamma R T / V, sets the scale `flow_damping(h J)`; given `flow_scale` instead (the
+    second stage of the step), that one is used; with neither, the flows are unscaled. Every
+    cylinder derivative is linear in the two valve flows, so scaling the flows scales all flow
+    terms alike and mass and energy stay exactly conserved.
     """
     gas = spec.gas
     g = spec.geometry
@@ -184,9 +202,9 @@ def vector_field_and_stiffness(spec, flags, cond, cyc, ang, y):
     p = m * R * T / volume
     cpf, cpb = thermo.cp_components(gas, T)
     hf, hb = thermo.enthalpy_components(gas, T)
-    h = hf + f * (hb - hf)
+    h_gas = hf + f * (hb - hf)
     cv = cpf + f * (cpb - cpf) - R
-    u = h - R * T
+    u = h_gas - R * T
     du_df = (hb - hf) - (gas.gas_constant_burned - gas.gas_constant_fresh) * T
     gamma = (cv + R) / cv
 
@@ -205,6 +223,14 @@ def vector_field_and_stiffness(spec, flags, cond, cyc, ang, y):
             jnp.where(inflow_e, p_em, p), jnp.where(inflow_e, cond.exhaust_temperature, T),
             jnp.where(inflow_e, gas.gas_constant_burned, R),
             jnp.where(inflow_e, cond.exhaust_gamma, gamma), jnp.where(inflow_e, p, p_em))
+        if flow_scale is None and h is not None:
+            conductance = mi / jnp.maximum(jnp.abs(p_im - p), 1.0) + me / jnp.maximum(
+                jnp.abs(p_em - p), 1.0)
+            stiffness = -gamma * R * T / volume * conductance * inv_omega
+            flow_scale = flow_damping(h * stiffness)
+        if flow_scale is not None:
+            mi = mi * flow_scale
+            me = me * flow_scale
         # Split into in/out streams (kg/rad) with their enthalpy and burned fraction.
         in_i = jnp.where(inflow_i, mi, 0.0) * inv_omega
         out_i = jnp.where(inflow_i, 0.0, mi) * inv_omega
@@ -213,14 +239,13 @@ def vector_field_and_stiffness(spec, flags, cond, cyc, ang, y):
         mass_in = in_i + in_e
         mass_out = out_i + out_e
         enthalpy_in = in_i * cond.intake_enthalpy + in_e * cond.exhaust_enthalpy
-        enthalpy_out = mass_out * h
+        enthalpy_out = mass_out * h_gas
         burned_in = in_e  # intake gas is fresh, exhaust backflow is burned (f = 1)
-        conductance = mi / jnp.maximum(jnp.abs(p_im - p), 1.0) + me / jnp.maximum(
-            jnp.abs(p_em - p), 1.0)
-        stiffness = -gamma * R * T / volume * conductance * inv_omega
     else:
         zero = jnp.zeros_like(m)
-        mass_in = mass_out = enthalpy_in = enthalpy_out = burned_in = stiffness = zero
+        mass_in = mass_out = enthalpy_in = enthalpy_out = burned_in = zero
+    if flow_scale is None:
+        flow_scale = jnp.ones_like(m)
 
     # --- combustion ---------------------------------------------------------------------------
     fuel_in = jnp.zeros_like(m)
@@ -270,18 +295,6 @@ def vector_field_and_stiffness(spec, flags, cond, cyc, ang, y):
         wall_heat=wall, enthalpy_in=enthalpy_in, enthalpy_out=enthalpy_out, mass_in=mass_in,
         mass_out=mass_out,
     )
-    # The valve-flow share of the cylinder derivatives (every term is linear in the flows), so
-    # the solver can damp a stiff flow while keeping mass and energy exactly conserved.
-    dm_flow = mass_in - mass_out
-    df_flow = (burned_in - f * mass_out - f * dm_flow) / m
-    dT_flow = (enthalpy_in - enthalpy_out - u * dm_flow - m * du_df * df_flow) / (m * cv)
-    zero_c = jnp.zeros_like(m)
-    flow_part = CylinderState(
-        mass=dm_flow, temperature=dT_flow, burned_fraction=df_flow, heat_released=zero_c,
-        work=zero_c, wall_heat=zero_c, enthalpy_in=enthalpy_in, enthalpy_out=enthalpy_out,
-        mass_in=mass_in, mass_out=mass_out,
-    )
-
     # --- crank train (Lagrangian) -------------------------------------------------------------
     r = cond.crank_radius
     gas_torque_c = (p - gas.crankcase_pressure) * g.piston_area * lever
@@ -294,7 +307,8 @@ def vector_field_and_stiffness(spec, flags, cond, cyc, ang, y):
     spring = chain_apply(spec.crank.stiffness, crank.twist)
     damper = chain_apply(spec.crank.damping, crank.omega)
     load = jnp.zeros_like(crank.omega).at[ref].set(cyc.load_torque)
-    torque = throws_to_masses(spec, gas_torque_c - cyc.friction_torque) + mass_torque - spring - damper - load
+    torque = (throws_to_masses(spec, gas_torque_c - cyc.friction_torque) + mass_torque - spring
+              - damper - load)
     d_omega = torque / inertia * inv_omega
     d_twist = crank.omega * inv_omega - 1.0
     d_crank = CrankState(
@@ -305,7 +319,7 @@ def vector_field_and_stiffness(spec, flags, cond, cyc, ang, y):
         damper_work=jnp.sum(damper * crank.omega) * inv_omega,
         gas_work_abs=jnp.sum(jnp.abs(gas_torque_c * omega_c)) * inv_omega,
     )
-    return EngineState(cylinders=d_cyl, crank=d_crank), flow_part, stiffness
+    return EngineState(cylinders=d_cyl, crank=d_crank), flow_scale
 
 
 def crank_inertia(spec, cond: Conditions, cyc: CycleInputs, ang: AngleTerms, y: EngineState):

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 
 from ._crank import chain_apply, chain_diagonals, solve_tridiagonal
-from ._dynamics import crank_inertia, vector_field_and_stiffness
+from ._dynamics import crank_inertia, damped_vector_field
 
 
 class AbstractEngineSolver(eqx.Module):
@@ -49,16 +49,10 @@ class LinearlyImplicitTrapezoid(AbstractEngineSolver):
         diag = inertia + a * damp_d + a * a * stiff_d
         off = a * damp_o + a * a * stiff_o
 
-        f1, flow1, gas_stiff = vector_field_and_stiffness(spec, flags, cond, cyc, ang0, y)
         # Where Heun's method would be near its stability limit on the pressure-equalisation
-        # mode (h |J| > 1), the valve flows are scaled by the implicit-trapezoid factor
-        # 1 / (1 - h J / 2): all flow terms alike, so mass and energy stay conserved.
-        flow_scale = jnp.where(h * gas_stiff < -1.0, 1.0 / (1.0 - 0.5 * h * gas_stiff), 1.0)
-
-        def damp_flows(f, flow):
-            cyl = jax.tree_util.tree_map(lambda d, q: d - (1.0 - flow_scale) * q, f.cylinders,
-                                         flow)
-            return eqx.tree_at(lambda t: t.cylinders, f, cyl)
+        # mode (h |J| > 1.6), the valve flows are scaled down (`flow_damping`), by the same
+        # factor in both stages; all flow terms alike, so mass and energy stay conserved.
+        f1, flow_scale = damped_vector_field(spec, flags, cond, cyc, ang0, y, h=h)
 
         def solve_w(k):
             # (M + aC + a^2 K) k_w = M r_w - a K r_x ;  k_x = r_x + a P k_w
@@ -75,10 +69,10 @@ class LinearlyImplicitTrapezoid(AbstractEngineSolver):
                    + chain_apply(spec.crank.damping, k.crank.omega)) / inertia * inv_omega
             return jx, jw
 
-        k1 = solve_w(jax.tree_util.tree_map(lambda d: h * d, damp_flows(f1, flow1)))
+        k1 = solve_w(jax.tree_util.tree_map(lambda d: h * d, f1))
         y_mid = jax.tree_util.tree_map(jnp.add, y, k1)
-        f2, flow2, _ = vector_field_and_stiffness(spec, flags, cond, cyc, ang1, y_mid)
-        r2 = jax.tree_util.tree_map(lambda d: h * d, damp_flows(f2, flow2))
+        f2, _ = damped_vector_field(spec, flags, cond, cyc, ang1, y_mid, flow_scale=flow_scale)
+        r2 = jax.tree_util.tree_map(lambda d: h * d, f2)
         jx, jw = apply_j(k1)
         r2 = eqx.tree_at(lambda t: (t.crank.twist, t.crank.omega), r2,
                          (r2.crank.twist - h * jx, r2.crank.omega - h * jw))

@@ -105,11 +105,13 @@ def _mfb50_from_state(res):
 
 
 # At 600 rpm the valve flows are stiff (the cylinder equalises with the manifold within a
-# fraction of a degree) and 0.5 -> 0.25 deg moves pmax by 0.11 %: the test needs 0.25 deg there.
-# At 6000 rpm 1 deg -> 0.5 deg passes (pmax 0.01 %, pmax angle 0.013 deg): the benchmark's step.
+# fraction of a degree); the solver damps them only near Heun's stability limit
+# (`_dynamics.flow_damping`), so dmb-i4 passes with 0.5 -> 0.25 deg there (pmax 0.08 %) and with
+# 1 -> 0.5 deg at 2000 rpm (0.03 %, pmax angle 0.009 deg) and 6000 rpm (0.01 %, 0.013 deg):
+# the benchmark's steps.
 @pytest.mark.parametrize("engine, speed_rpm, step", [
-    ("si-1cyl", 600.0, 0.25), ("dmb-i4", 6000.0, 1.0),
-    pytest.param("dmb-i4", 600.0, 0.25, marks=pytest.mark.slow),
+    ("si-1cyl", 600.0, 0.25), ("dmb-i4", 6000.0, 1.0), ("dmb-i4", 2000.0, 1.0),
+    pytest.param("dmb-i4", 600.0, 0.5, marks=pytest.mark.slow),
 ])
 def test_step_convergence(engine, speed_rpm, step):
     spec = je.presets.get(engine)
