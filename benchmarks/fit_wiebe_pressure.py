@@ -2,11 +2,14 @@
 
 Data: `je.simulate` of dmb-i4 over a small speed/load grid (1 deg output, 0.5 deg steps),
 true Wiebe laws from the result (hidden from the fit). Accuracy: noise-free start/duration
-errors (as on a bench, the throws taken as rigid with the flywheel axis the pressure is sampled
-on; and with the throws' true torsional twist passed in, which isolates that one model
-difference), and MFB10/50/90
-errors with 2 kPa white transducer noise. Speed: `fit.identify_wiebe` on 1,000 engine cycles
-(4,000 cylinder traces), compile timed apart, against the baselines a user would write:
+errors with the default throw twist (estimated from the record: the measured pressures drive
+the spec's crank train with the measured flywheel motion imposed, `fit._throw_twist`), its
+quasi-static variant, the throws taken as rigid with the flywheel axis the pressure is sampled
+on, and the true twist passed in (which isolates that one model difference); MFB10/50/90
+errors with 2 kPa white transducer noise and 0.02 rad/s flywheel-speed noise (the speed enters
+the wall heat per radian and the twist estimate). Speed: `fit.identify_wiebe` on 1,000
+engine cycles (4,000 cylinder traces), compile timed apart, twist estimate included, against
+the baselines a user would write:
 `scipy.optimize.least_squares` with its finite-difference Jacobian on a numpy residual (the same
 model), looped over traces, and least_squares fed the jitted residual and jitted Jacobian; both
 timed on a subsample and extrapolated. Writes benchmarks/results/fit_wiebe_pressure[_f32].json.
@@ -157,10 +160,15 @@ def main():
     out["first_call_s_incl_compile"] = first
     out["compile_s"] = first - fit_s
     out["converged_fraction"] = float(np.mean(np.asarray(w.converged)))
+    out["twist"] = w.twist
+    from fit._throw_twist import throw_twist
+    t = time.perf_counter()
+    throw_twist(spec, res, res.crank_angle_deg, method="dynamic")
+    out["twist_estimate_s"] = time.perf_counter() - t
     print(f"identify_wiebe: {n_traces} traces in {fit_s:.2f} s (first call {first:.1f} s)")
 
     # --- baselines on a subsample, extrapolated ----------------------------------------------
-    case = pressure_cases(spec, res, ops=ops, window_start_deg=-70.0)
+    case = pressure_cases(spec, res, ops=ops, window_start_deg=-70.0)  # rigid throws
     x0, ref, _ = initial_guess(spec, case)
     x0 = x0[:, :5]
     cyc = case["cyc"]
@@ -210,8 +218,10 @@ def main():
     out["speedup_vs_scipy_jitted"] = jit_per * n_traces / fit_s
     got = np.array([_unpack(jnp.asarray(x), jnp.asarray(ref[i]))[0][:4] for i, x in
                     enumerate(np_fits)])
-    ours = np.stack([np.asarray(w.wiebe.start_deg).reshape(-1)[:n_sub],
-                     np.asarray(w.wiebe.duration_deg).reshape(-1)[:n_sub]], -1)
+    # the baselines' model has rigid throws: compare with our rigid-throw fit
+    w_rigid = fit.identify_wiebe(spec, res, ops=ops, chunk=n_traces, twist_rad=None)
+    ours = np.stack([np.asarray(w_rigid.wiebe.start_deg).reshape(-1)[:n_sub],
+                     np.asarray(w_rigid.wiebe.duration_deg).reshape(-1)[:n_sub]], -1)
     out["baseline_vs_ours_max_start_duration_diff_deg"] = float(np.abs(got[:, :2] - ours).max())
     print(f"baselines per trace: numpy+FD {np_per:.3f} s, jitted {jit_per:.4f} s; speedups "
           f"{out['speedup_vs_numpy_fd']:.0f}x, {out['speedup_vs_scipy_jitted']:.1f}x")
@@ -219,8 +229,10 @@ def main():
     if not F32:  # --- accuracy ------------------------------------------------------------
         tw = res.wiebe
         acc = {}
-        for label, kw in (("rigid_throws", {}), ("with_true_twist",
-                                                 {"twist_rad": own_axis_twist(spec, res)})):
+        for label, kw in (("estimated_twist", {}), ("quasi_static_twist",
+                                                    {"twist_rad": "quasi_static"}),
+                          ("rigid_throws", {"twist_rad": None}),
+                          ("with_true_twist", {"twist_rad": own_axis_twist(spec, res)})):
             wf = fit.identify_wiebe(spec, res, ops=ops, chunk=n_traces, **kw)
             acc[label] = {
                 "start_deg": stats(wf.wiebe.start_deg - tw.start_deg),
@@ -234,16 +246,44 @@ def main():
                 "duration_deg_without_last_cycle": stats(
                     (wf.wiebe.duration_deg - tw.duration_deg)[:, :-1]),
             }
-        noisy = eqx.tree_at(lambda r: r.pressure, res, res.pressure + 2e3 * jax.random.normal(
-            jax.random.key(7), res.pressure.shape))
+        k1, k2 = jax.random.split(jax.random.key(7))
+        noisy = eqx.tree_at(lambda r: (r.pressure, r.omega), res,
+                            (res.pressure + 2e3 * jax.random.normal(k1, res.pressure.shape),
+                             res.omega + 0.02 * jax.random.normal(k2, res.omega.shape)))
         wn = fit.identify_wiebe(spec, noisy, ops=ops, chunk=n_traces, noise_pa=2e3)
-        acc["noise_2kPa"] = {
+        acc["noise_2kPa_0.02rad_s"] = {
             "mfb10_deg": stats(wn.mfb10_deg - res.mfb10_deg),
             "mfb50_deg": stats(wn.mfb50_deg - res.mfb50_deg),
             "mfb90_deg": stats(wn.mfb90_deg - res.mfb90_deg),
             "start_deg": stats(wn.wiebe.start_deg - tw.start_deg),
+            "duration_deg": stats(wn.wiebe.duration_deg - tw.duration_deg),
+            "twist": wn.twist,
             "converged_fraction": float(np.mean(np.asarray(wn.converged))),
         }
+        # the crank train a bench has: identify_crank's noisy-record fit (fit_crank.json, its
+        # 16 parameters' errors against this truth) in place of the true one, for the twist
+        try:
+            with open("benchmarks/results/fit_crank.json") as fh:
+                rel = np.asarray(json.load(fh)["noisy_lm"]["param_rel_err"])
+        except (OSError, KeyError):
+            rel = None
+        if rel is not None:
+            n_l = spec.crank.n_masses
+            c = spec.crank
+            ident = eqx.tree_at(lambda q: (q.crank.inertia, q.crank.stiffness, q.crank.damping),
+                                spec, (c.inertia * (1 + rel[:n_l]),
+                                       c.stiffness * (1 + rel[n_l:2 * n_l - 1]),
+                                       c.damping * (1 + rel[2 * n_l - 1:])))
+            for label, data in (("estimated_twist_identified_crank", res),
+                                ("noise_identified_crank", noisy)):
+                wf = fit.identify_wiebe(ident, data, ops=ops, chunk=n_traces,
+                                        noise_pa=2e3 if data is noisy else 1e3)
+                acc[label] = {"start_deg": stats(wf.wiebe.start_deg - tw.start_deg),
+                              "duration_deg": stats(wf.wiebe.duration_deg - tw.duration_deg),
+                              "mfb10_deg": stats(wf.mfb10_deg - res.mfb10_deg),
+                              "mfb50_deg": stats(wf.mfb50_deg - res.mfb50_deg),
+                              "mfb90_deg": stats(wf.mfb90_deg - res.mfb90_deg),
+                              "crank_param_rel_err": rel.tolist()}
         out["accuracy"] = acc
         print(json.dumps(acc, indent=1))
     name = "fit_wiebe_pressure_f32" if F32 else "fit_wiebe_pressure"

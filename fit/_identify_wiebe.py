@@ -20,6 +20,10 @@ from jaxengine._combustion import single_wiebe
 
 from ._cylinder_model import ClosedCycle, angle_tables, dvolume_rate, pressure_trace
 from ._data import require, result_and_ops, with_op_axis
+from ._throw_twist import throw_twist
+
+
+TWIST_SOURCES = ("crank", "quasi_static")
 
 
 class WiebeFit(eqx.Module):
@@ -41,10 +45,12 @@ class WiebeFit(eqx.Module):
     rms_pa: jax.Array
     converged: jax.Array
     iterations: int = eqx.field(static=True)
+    twist: str = eqx.field(static=True, default="rigid")
 
     def summary(self) -> str:
         ok = np.asarray(self.converged)
-        return (f"{ok.size} traces, {int(ok.sum())} converged, RMS residual median "
+        return (f"{ok.size} traces, {int(ok.sum())} converged (throw twist: {self.twist}), "
+                f"RMS residual median "
                 f"{float(np.nanmedian(np.asarray(self.rms_pa))) / 1e3:.3g} kPa, max "
                 f"{float(np.nanmax(np.asarray(self.rms_pa))) / 1e3:.3g} kPa; MFB50 mean "
                 f"{float(np.nanmean(np.asarray(self.mfb50_deg))):.2f} deg")
@@ -143,6 +149,9 @@ def pressure_cases(spec, data, *, substeps=2, ops=None, twist_rad=None, window_s
 
     Needs `pressure`, `crank_angle_deg`, and uses `trapped_mass`, `residual_fraction` and
     `cycle_duration_s` when present (bench estimates from air flow and speed), else estimates.
+    `twist_rad`: an array, None (rigid throws), or "crank" / "quasi_static" (estimated from
+    the pressures and the flywheel speed `omega` through `spec.crank`, `_throw_twist`; rigid
+    when `omega` is missing). The case's "twist" says which was used.
     """
     result, ds_ops, _ = result_and_ops(data)
     ops = ds_ops if ops is None else ops
@@ -153,6 +162,17 @@ def pressure_cases(spec, data, *, substeps=2, ops=None, twist_rad=None, window_s
     n_ops, n_cyc, n_cyl = pressure.shape[:3]
     lead = (n_ops, n_cyc, n_cyl)
     i0, i1 = _window(spec, theta, window_start_deg)
+    twist_used = "given"
+    if twist_rad is None:
+        twist_used = "rigid"
+    elif isinstance(twist_rad, str):
+        if twist_rad not in TWIST_SOURCES:
+            raise ValueError(f"identify_wiebe: twist_rad must be an array, None (rigid throws) "
+                             f"or one of {TWIST_SOURCES}, got {twist_rad!r}")
+        name = twist_rad
+        twist_rad = (throw_twist(spec, result, theta, method="dynamic" if name == "crank"
+                                 else "quasi_static") if spec.crank.n_masses > 1 else None)
+        twist_used = "rigid (no flywheel speed)" if twist_rad is None else name
     th_fine = theta[i0] + np.arange((i1 - i0) * substeps + 1) * (theta[1] - theta[0]) / substeps
     vol, dvol, wall, ratio = angle_tables(spec, jnp.asarray(th_fine))
     g = spec.geometry
@@ -215,7 +235,7 @@ def pressure_cases(spec, data, *, substeps=2, ops=None, twist_rad=None, window_s
                       dvolume_rate=dvolume_rate(spec, jnp.asarray(th_fine)),
                       piston_speed=flat(np.broadcast_to(piston_speed, lead)))
     return dict(cyc=cyc, meas=meas, lead=lead, theta=theta, i0=i0, i1=i1, pressure=pressure,
-                volume=volume_grid, rpm=omega * 30 / math.pi, mass=mass)
+                volume=volume_grid, rpm=omega * 30 / math.pi, mass=mass, twist=twist_used)
 
 
 def own_axis_speed(spec, result, lead, theta):
@@ -279,7 +299,7 @@ def _fit_all(spec, cyc, meas, x0, ref, weight, iterations, tol):
 
 
 def identify_wiebe(spec, data, *, source="pressure", noise_pa=1e3, iterations=8, tol=2e-3,
-                   substeps=2, ops=None, chunk=4096, twist_rad=None, window_start_deg=-70.0,
+                   substeps=2, ops=None, chunk=4096, twist_rad="crank", window_start_deg=-70.0,
                    **speed_options):
     """Fit start, duration, m and released energy (and the double Wiebe's premixed split) per
     cycle and cylinder.
@@ -298,11 +318,16 @@ def identify_wiebe(spec, data, *, source="pressure", noise_pa=1e3, iterations=8,
       convergence on the last step (deg; relative for the rest); `substeps`: Heun steps per
       sample; `chunk`: traces per compiled batch; `window_start_deg`: where the fitted window
       starts (deg, after IVC; None: at IVC); it ends at EVO. The pressure there is fitted.
-    - `twist_rad`: the throws' torsional twist on each cylinder's own axis (rad, broadcast to
-      `pressure`), e.g. from the identified crank model; without it the throws are taken as
-      rigid with the measuring axis (on dmb-i4 this biases the start by up to ~0.55 deg;
-      cylinder 1's throw lags the flywheel by ~0.1 deg during combustion). Its angle
-      derivative gives the throw's own speed (dV/dphi and the burn rate scale with it).
+    - `twist_rad`: the throws' torsional twist against the pressure's (flywheel) axis, which
+      moves each throw's volume curve (cylinder 1's throw leads the flywheel by up to ~0.17 deg
+      on dmb-i4 during combustion; taken as rigid, it biases the start by up to ~0.55 deg).
+      "crank" (default): estimated from the record itself, the measured pressures of all
+      cylinders driving `spec.crank` (ideally from `identify_crank`) with the flywheel's
+      measured motion `omega` imposed (`fit._throw_twist`); "quasi_static": the same without
+      the masses' own dynamics; an array: given, on each cylinder's own axis (rad, broadcast
+      to `pressure`); None: rigid throws (also what "crank" falls back to without `omega`).
+      Its angle derivative gives the throw's own speed (dV/dphi and the burn rate scale).
+      Start, duration and MFB are on the pressure's axis, as `je.simulate`'s Wiebe laws.
 
     **Returns:** a `WiebeFit` with leading axes [n_ops, n_cycles, n_cyl].
 
@@ -361,4 +386,5 @@ def identify_wiebe(spec, data, *, source="pressure", noise_pa=1e3, iterations=8,
     return WiebeFit(wiebe=w, mfb10_deg=fraction_angle(spec, w, 0.1),
                     mfb50_deg=fraction_angle(spec, w, 0.5),
                     mfb90_deg=fraction_angle(spec, w, 0.9), ivc_pressure_pa=shape(p0),
-                    rms_pa=rms, converged=shape(ok), iterations=int(iterations))
+                    rms_pa=rms, converged=shape(ok), iterations=int(iterations),
+                    twist=case["twist"])

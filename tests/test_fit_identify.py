@@ -11,9 +11,22 @@ import pytest
 
 import fit
 import jaxengine as je
-from fit._crank_model import flatten_own_axis
+from fit._crank_model import (
+    StageTerms,
+    flatten_own_axis,
+    predictor_pressure,
+    stage_pressure,
+    stage_terms,
+)
 from fit._cylinder_model import ClosedCycle, angle_tables, pressure_trace
-from fit._identify_crank import _Problem, _window_mean, crank_cases, crank_values
+from fit._identify_crank import (
+    _Problem,
+    _window_mean,
+    crank_cases,
+    crank_values,
+    smooth_pressure,
+)
+from fit._throw_twist import throw_twist
 
 
 @pytest.fixture(scope="module")
@@ -60,14 +73,45 @@ def test_crank_model_reproduces_simulator(one_cyl):
 
 
 def test_window_mean_averages_consecutive_runs():
-    p = np.arange(4 * 3, dtype=float).reshape(1, 4, 1, 3)  # 1 point, 4 cycles, 1 cyl, 3 samples
-    m = np.arange(4 * 3, dtype=float).reshape(1, 4, 3) * 2
-    pa, (ma,), load, k = _window_mean(p, [m], np.arange(4.0), 2)
-    assert pa.shape == (1, 2, 1, 3) and k == 3 and load.shape == (1, 2)
-    np.testing.assert_allclose(pa[0, 0, 0], p[0, :3, 0].mean(0))  # cycles 0..2 in slot 0
-    np.testing.assert_allclose(ma[0, 1], m[0, 1:].mean(0))  # cycles 1..3 in slot 1
+    p = np.arange(5 * 3, dtype=float).reshape(1, 5, 1, 3)  # 1 point, 5 cycles, 1 cyl, 3 samples
+    m = np.arange(5 * 3, dtype=float).reshape(1, 5, 3) * 2
+    pa, (ma,), load, k = _window_mean(p, [m], np.arange(5.0), 2)
+    assert pa.shape == (1, 2, 1, 3) and k == 2 and load.shape == (1, 2)
+    np.testing.assert_allclose(pa[0, 0, 0], p[0, [0, 2], 0].mean(0))  # runs (0, 1), (2, 3)
+    np.testing.assert_allclose(ma[0, 1], m[0, [1, 3]].mean(0))  # cycle 4 fills no run
     with pytest.raises(ValueError, match="average_cycles"):
-        _window_mean(p, [m], None, 5)
+        _window_mean(p, [m], None, 6)
+
+
+def test_stage_pressure_untwisted_is_the_predictor(one_cyl):
+    """With no twist the in-step stage pressure is the record's Euler predictor (p V)_E / V."""
+    spec, op, res = one_cyl
+    step = 0.5
+    flat = flatten_own_axis(np.asarray(res.pressure), spec.geometry.firing_angles_deg, step)
+    st = StageTerms(**{k: jnp.asarray(v) for k, v in stage_terms(spec, flat, step,
+                                                                 closed_only=True).items()})
+    zero = jnp.zeros_like(st.volume0)
+    p = stage_pressure(spec, st, jnp.asarray(flat[:-1]), jnp.asarray(flat[1:]), zero, zero,
+                       zero, step * math.pi / 180)
+    np.testing.assert_allclose(np.asarray(p), predictor_pressure(spec, flat, step), rtol=1e-12)
+    # a twist moves it: the volume is the throw's (V + dV/dtheta twist), as in the simulator
+    tw = jnp.full_like(zero, 1e-3)
+    p2 = stage_pressure(spec, st, jnp.asarray(flat[:-1]), jnp.asarray(flat[1:]), tw, zero, tw,
+                        step * math.pi / 180)
+    assert np.abs(np.asarray(p2 - p)).max() > 100.0
+
+
+def test_smooth_pressure_keeps_smooth_traces_and_cuts_noise(one_cyl):
+    spec, op, res = one_cyl
+    p = np.asarray(res.pressure)[None]  # [1, n_cycles, n_cyl, S]
+    th = np.asarray(res.crank_angle_deg)
+    noisy = p + 2e3 * np.random.default_rng(0).normal(size=p.shape)
+    sm = smooth_pressure(spec, noisy, th, 11)
+    clean = smooth_pressure(spec, p, th, 11)
+    assert np.sqrt(np.mean((sm - p) ** 2)) < 0.6 * 2e3
+    assert np.abs(clean - p).max() < 0.02 * p.max()
+    with pytest.raises(ValueError, match="pressure_smoothing"):
+        fit.identify_crank(spec, res, ops=op, pressure_smoothing=4)
 
 
 def test_crank_predictor_pressure_matches_simulator_better(one_cyl):
@@ -99,7 +143,8 @@ def test_crank_block_jacobian_matches_plain(one_cyl):
                     init["masses"])
     n = spec.crank.n_masses
     y = {"z": jnp.array([0.05, -0.03, 0.02, 0.1]), "twist": jnp.ones((1, n)),
-         "domega": 0.1 * jnp.ones((1, n)), "load": jnp.asarray(init["load"])}
+         "domega": 0.1 * jnp.ones((1, n)), "load": jnp.asarray(init["load"]),
+         "friction": 0.3 * jnp.ones_like(jnp.asarray(init["load"]))}
     args = (cases, jnp.asarray(init["omega"]))
     t = jax.tree_util.tree_map(lambda a: jnp.linspace(-1.0, 1.0, a.size).reshape(a.shape), y)
     _, block = jax.jvp(lambda q: prob.residual(q, args), (y,), (t,))
@@ -192,9 +237,20 @@ def test_identify_wiebe_recovers_start_duration(one_cyl):
     for x in (10, 50, 90):
         np.testing.assert_allclose(getattr(wf, f"mfb{x}_deg")[0], getattr(res, f"mfb{x}_deg"),
                                    atol=0.01)
-    rigid = fit.identify_wiebe(spec, res, ops=op, substeps=1)
+    rigid = fit.identify_wiebe(spec, res, ops=op, substeps=1, twist_rad=None)
     np.testing.assert_allclose(rigid.wiebe.start_deg[0], res.wiebe.start_deg, atol=0.4)
     np.testing.assert_allclose(rigid.mfb50_deg[0], res.mfb50_deg, atol=0.1)
+    assert float(np.abs(rigid.wiebe.start_deg[0] - res.wiebe.start_deg).max()) > 0.1
+    # the default: the twist estimated from the record (pressure driving the crank train with
+    # the measured flywheel motion imposed) takes the rigid-throw bias away
+    est = fit.identify_wiebe(spec, res, ops=op, substeps=1)
+    assert est.twist == "crank" and rigid.twist == "rigid"
+    np.testing.assert_allclose(est.wiebe.start_deg[0], res.wiebe.start_deg, atol=0.02)
+    np.testing.assert_allclose(est.wiebe.duration_deg[0], res.wiebe.duration_deg, atol=0.02)
+    assert float(est.rms_pa.max()) < 50.0
+    tw = throw_twist(spec, res, res.crank_angle_deg)[0, :, 0]
+    win = (res.crank_angle_deg > -70.0) & (res.crank_angle_deg < 130.0)
+    assert float(np.abs(tw - twist[:, 0])[:, win].max()) < 0.05 * float(np.abs(twist).max())
 
 
 def test_missing_signals_are_named():
