@@ -218,8 +218,18 @@ def main():
     out["speedup_vs_scipy_jitted"] = jit_per * n_traces / fit_s
     got = np.array([_unpack(jnp.asarray(x), jnp.asarray(ref[i]))[0][:4] for i, x in
                     enumerate(np_fits)])
-    # the baselines' model has rigid throws: compare with our rigid-throw fit
+    # the baselines' model has rigid throws: compare with our rigid-throw fit (timed too: the
+    # previous default, back to back with the twist-estimating one in this run)
     w_rigid = fit.identify_wiebe(spec, res, ops=ops, chunk=n_traces, twist_rad=None)
+    jax.block_until_ready(w_rigid.mfb50_deg)
+    t = time.perf_counter()
+    w_rigid = fit.identify_wiebe(spec, res, ops=ops, chunk=n_traces, twist_rad=None)
+    jax.block_until_ready(w_rigid.mfb50_deg)
+    out["rigid_throws_fit_1000_cycles_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    w = fit.identify_wiebe(spec, res, ops=ops, chunk=n_traces)
+    jax.block_until_ready(w.mfb50_deg)
+    out["fit_1000_cycles_s_rerun"] = time.perf_counter() - t
     ours = np.stack([np.asarray(w_rigid.wiebe.start_deg).reshape(-1)[:n_sub],
                      np.asarray(w_rigid.wiebe.duration_deg).reshape(-1)[:n_sub]], -1)
     out["baseline_vs_ours_max_start_duration_diff_deg"] = float(np.abs(got[:, :2] - ours).max())

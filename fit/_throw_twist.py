@@ -145,12 +145,12 @@ def _integrate(force, inertia, om, tw0, k, c, h, *, ref):
     return jax.vmap(one)(force, inertia, om, tw0)
 
 
-def throw_twist(spec, result, theta, *, method="quasi_static", crank=None):
+def throw_twist(spec, result, theta, *, method="dynamic", crank=None):
     """Twist of each cylinder's throw against the pressure's axis, on each cylinder's own axis
     [n_ops, n_cycles, n_cyl, S] (rad), or None when the record lacks `pressure` or `omega`
     (or they are not on the same cycles and grid).
 
-    `method`: "quasi_static" or "dynamic" (see the module docstring); `crank`: the crank train
+    `method`: "dynamic" or "quasi_static" (see the module docstring); `crank`: the crank train
     to use (default `spec.crank`).
 
     !!! example
@@ -177,11 +177,12 @@ def throw_twist(spec, result, theta, *, method="quasi_static", crank=None):
     step = float(theta[1] - theta[0])
     flat_p, flat_om, s = _flat_inputs(spec, result, theta)
     force, inertia = _mass_forces(spec, crank, flat_p, flat_om, step)
-    tw = _statics(spec, crank, force)
-    if method == "dynamic":
-        # the external torque alone (the inertial part at the flywheel's alpha stays as a load)
-        tw = _dynamic(spec, crank, force, inertia, flat_om, tw[:, 0], step)
-    elif method != "quasi_static":
+    if method == "dynamic":  # started from the static twist at the record's first sample
+        tw = _dynamic(spec, crank, force, inertia, flat_om, _statics(spec, crank, force[:, 0]),
+                      step)
+    elif method == "quasi_static":
+        tw = _statics(spec, crank, force)
+    else:
         raise ValueError(f"throw_twist: method must be 'quasi_static' or 'dynamic', got "
                          f"{method!r}")
     tw_c = np.asarray(mass_to_throws(spec, jnp.asarray(tw)))  # [O, N, n_cyl]

@@ -24,7 +24,6 @@ from fit._identify_crank import (
     _window_mean,
     crank_cases,
     crank_values,
-    smooth_pressure,
 )
 from fit._throw_twist import throw_twist
 
@@ -73,14 +72,14 @@ def test_crank_model_reproduces_simulator(one_cyl):
 
 
 def test_window_mean_averages_consecutive_runs():
-    p = np.arange(5 * 3, dtype=float).reshape(1, 5, 1, 3)  # 1 point, 5 cycles, 1 cyl, 3 samples
-    m = np.arange(5 * 3, dtype=float).reshape(1, 5, 3) * 2
-    pa, (ma,), load, k = _window_mean(p, [m], np.arange(5.0), 2)
-    assert pa.shape == (1, 2, 1, 3) and k == 2 and load.shape == (1, 2)
-    np.testing.assert_allclose(pa[0, 0, 0], p[0, [0, 2], 0].mean(0))  # runs (0, 1), (2, 3)
-    np.testing.assert_allclose(ma[0, 1], m[0, [1, 3]].mean(0))  # cycle 4 fills no run
+    p = np.arange(4 * 3, dtype=float).reshape(1, 4, 1, 3)  # 1 point, 4 cycles, 1 cyl, 3 samples
+    m = np.arange(4 * 3, dtype=float).reshape(1, 4, 3) * 2
+    pa, (ma,), load, k = _window_mean(p, [m], np.arange(4.0), 2)
+    assert pa.shape == (1, 2, 1, 3) and k == 3 and load.shape == (1, 2)
+    np.testing.assert_allclose(pa[0, 0, 0], p[0, :3, 0].mean(0))  # cycles 0..2 in slot 0
+    np.testing.assert_allclose(ma[0, 1], m[0, 1:].mean(0))  # cycles 1..3 in slot 1
     with pytest.raises(ValueError, match="average_cycles"):
-        _window_mean(p, [m], None, 6)
+        _window_mean(p, [m], None, 5)
 
 
 def test_stage_pressure_untwisted_is_the_predictor(one_cyl):
@@ -94,24 +93,11 @@ def test_stage_pressure_untwisted_is_the_predictor(one_cyl):
     p = stage_pressure(spec, st, jnp.asarray(flat[:-1]), jnp.asarray(flat[1:]), zero, zero,
                        zero, step * math.pi / 180)
     np.testing.assert_allclose(np.asarray(p), predictor_pressure(spec, flat, step), rtol=1e-12)
-    # a twist moves it: the volume is the throw's (V + dV/dtheta twist), as in the simulator
+    # the first stage's twist moves it: the volume is the throw's (V + dV/dtheta twist)
     tw = jnp.full_like(zero, 1e-3)
-    p2 = stage_pressure(spec, st, jnp.asarray(flat[:-1]), jnp.asarray(flat[1:]), tw, zero, tw,
+    p2 = stage_pressure(spec, st, jnp.asarray(flat[:-1]), jnp.asarray(flat[1:]), zero, zero, tw,
                         step * math.pi / 180)
     assert np.abs(np.asarray(p2 - p)).max() > 100.0
-
-
-def test_smooth_pressure_keeps_smooth_traces_and_cuts_noise(one_cyl):
-    spec, op, res = one_cyl
-    p = np.asarray(res.pressure)[None]  # [1, n_cycles, n_cyl, S]
-    th = np.asarray(res.crank_angle_deg)
-    noisy = p + 2e3 * np.random.default_rng(0).normal(size=p.shape)
-    sm = smooth_pressure(spec, noisy, th, 11)
-    clean = smooth_pressure(spec, p, th, 11)
-    assert np.sqrt(np.mean((sm - p) ** 2)) < 0.6 * 2e3
-    assert np.abs(clean - p).max() < 0.02 * p.max()
-    with pytest.raises(ValueError, match="pressure_smoothing"):
-        fit.identify_crank(spec, res, ops=op, pressure_smoothing=4)
 
 
 def test_crank_predictor_pressure_matches_simulator_better(one_cyl):
@@ -224,8 +210,9 @@ def test_pressure_model_gradient_and_recovery(one_cyl):
 def test_identify_wiebe_recovers_start_duration(one_cyl):
     """With the throw's torsional twist given, the model is the simulator's closed cycle (burned
     fraction by the hazard, flywheel speed, set piston speed, throw speed): start and duration
-    come back within 0.02 deg, residual < 50 Pa; as on a bench (throw taken rigid with the
-    flywheel axis) the twist biases them by ~0.3 deg."""
+    come back within 0.02 deg, residual < 50 Pa; with the throw taken rigid with the flywheel
+    axis the twist biases them by ~0.3 deg; the default estimate of the twist from the record
+    (pressure and flywheel speed through the crank train) recovers them as the true twist."""
     spec, op, res = one_cyl
     twist = res.mass_twist[:, 0][:, None]  # one cylinder: own axis = cylinder 1's axis
     wf = fit.identify_wiebe(spec, res, ops=op, substeps=1, twist_rad=twist)
