@@ -12,6 +12,7 @@ the fit's step is the simulator's.
 
 import math
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -65,8 +66,13 @@ def crank_rhs(crank, spec, lever0, lever_rate, p, friction, load, rotor, twist, 
     return omega * inv_omega - 1.0, torque / inertia * inv_omega, inertia
 
 
-def crank_step(crank, spec, tab0, tab1, p0, p1, friction, load, rotor, twist, omega, h):
-    """One W-method step of size h (rad) (as `LinearlyImplicitTrapezoid.step`, crank block)."""
+def crank_step(crank, spec, tab0, tab1, p0, p1, friction, load, rotor, twist, omega, h,
+               stage=None):
+    """One W-method step of size h (rad) (as `LinearlyImplicitTrapezoid.step`, crank block).
+
+    `p1` is the second stage's pressure; with `stage` (`StageTerms` of this step) it is rebuilt
+    where the valves are shut from the model's own twist (see `stage_pressure`).
+    """
     ref = spec.crank.load_mass
     dx0, ddx0 = tab0
     dx1, ddx1 = tab1
@@ -84,6 +90,9 @@ def crank_step(crank, spec, tab0, tab1, p0, p1, friction, load, rotor, twist, om
 
     f_x, f_w, _ = crank_rhs(crank, spec, dx0, ddx0, p0, friction, load, rotor, twist, omega)
     k1x, k1w = solve_w(h * f_x, h * f_w)
+    if stage is not None:
+        p1 = stage_pressure(spec, stage, p0, p1, mass_to_throws(spec, twist),
+                            mass_to_throws(spec, f_x), mass_to_throws(spec, twist + k1x), h)
     g_x, g_w, _ = crank_rhs(crank, spec, dx1, ddx1, p1, friction, load, rotor, twist + k1x,
                             omega + k1w)
     jx = (k1w - k1w[ref]) * inv_omega
@@ -100,15 +109,17 @@ def simulate_crank(crank, spec, case, twist0, omega0, load):
     """
     h = case.step_deg * DEG
 
+    stage = getattr(case, "stage", None)
+
     def body(state, x):
         twist, omega = state
-        tab0, tab1, p0, p1, fr, cyc = x
+        tab0, tab1, p0, p1, fr, cyc, st = x
         twist, omega = crank_step(crank, spec, tab0, tab1, p0, p1, fr, load[cyc], case.rotor,
-                                  twist, omega, h)
+                                  twist, omega, h, st)
         return (twist, omega), omega
 
     xs = ((case.lever[:-1], case.lever_rate[:-1]), (case.lever[1:], case.lever_rate[1:]),
-          case.pressure[:-1], case.pressure_stage, case.friction, case.cycle[:-1])
+          case.pressure[:-1], case.pressure_stage, case.friction, case.cycle[:-1], stage)
     _, omegas = jax.lax.scan(body, (twist0, omega0), xs)
     return jnp.concatenate([omega0[None], omegas], 0)
 
@@ -144,6 +155,68 @@ def predictor_pressure(spec, flat, step_deg):
     use = closed[j] & closed[j + 1] & np.isfinite(pred)
     out[j] = np.where(use, pred, out[j])
     return out
+
+
+class StageTerms(eqx.Module):
+    """What the second stage's pressure is rebuilt from, per step [n, n_cyl] (`stage_terms`)."""
+
+    volume0: jax.Array  # nominal V (m^3) at the step's start and end grid points
+    dvolume0: jax.Array  # dV/dtheta (m^3/rad)
+    volume1: jax.Array
+    dvolume1: jax.Array
+    dz: jax.Array  # h d(p V)/dphi at the start (J), nominal volume
+    dpdv: jax.Array  # h d(p dV/dtheta)/dphi at the start (J/rad)
+    use: jax.Array  # 1 where the valves are shut over the step (else the next sample)
+
+
+def stage_terms(spec, flat, step_deg, closed_only=True):
+    """`StageTerms` fields (numpy) of every step j -> j + 1 of a flat record (as
+    `predictor_pressure`); derivatives are fourth-order central differences of the record."""
+    g = spec.geometry
+    v = spec.valves
+    flat = np.asarray(flat, float)
+    n = flat.shape[0]
+    theta = -360.0 + step_deg * np.arange(n)
+    rel = theta[:, None] - np.asarray(g.firing_angles_deg)[None, :]
+    own = rel - 720.0 * np.floor((rel + 180.0) / 720.0)
+    vol = np.asarray(kinematics.volume(jnp.asarray(own), bore=g.bore, stroke=g.stroke,
+                                       conrod=g.conrod, compression_ratio=g.compression_ratio,
+                                       pin_offset=g.pin_offset))
+    _, dx, _ = kinematics.piston_derivatives(jnp.asarray(own), stroke=g.stroke, conrod=g.conrod,
+                                             pin_offset=g.pin_offset)
+    dvol = float(g.piston_area) * np.asarray(dx)
+    closed = (own >= float(v.intake_close_deg) - 720.0) & (own < float(v.exhaust_open_deg))
+
+    def central(q):  # h q'_j, zero where the stencil leaves the record
+        out = np.zeros((n - 1,) + q.shape[1:])
+        j = np.arange(2, n - 2)
+        out[j] = (-q[j + 2] + 8.0 * q[j + 1] - 8.0 * q[j - 1] + q[j - 2]) / 12.0
+        return out
+
+    dz = central(flat * vol)
+    dpdv = central(flat * dvol)
+    use = np.zeros((n - 1, flat.shape[1]), bool)
+    j = np.arange(2, n - 2)
+    use[j] = (closed[j] & closed[j + 1]) if closed_only else True
+    use &= np.isfinite(dz) & np.isfinite(dpdv) & np.isfinite(flat[:-1])
+    clean = lambda a: np.where(use, a, 0.0)
+    return dict(volume0=vol[:-1], dvolume0=dvol[:-1], volume1=vol[1:], dvolume1=dvol[1:],
+                dz=clean(dz), dpdv=clean(dpdv), use=use.astype(float))
+
+
+def stage_pressure(spec, st, p0, p_next, twist0, twist_rate0, twist_mid, h):
+    """The simulator's second-stage pressure of one step [n_cyl], from the model's twist.
+
+    The simulator's stage 2 sees p = (m R T)_E / V(theta_1 + twist_mid), with the Euler-
+    predicted gas state (m R T)_E = Z_n + h Z'_n, Z = p V(theta + twist) the recorded pressure
+    times the throw's actual volume (V + dV/dtheta twist, as the simulator) and twist_mid the
+    W-method's first-stage twist. Z' = (p V)'_nom + (p dV)' twist + p dV twist' (twist' =
+    omega_throw / omega_ref - 1). Where a valve is open, `p_next` (the next sample) is used.
+    """
+    z_e = (p0 * (st.volume0 + st.dvolume0 * twist0) + st.dz + st.dpdv * twist0
+           + h * p0 * st.dvolume0 * twist_rate0)
+    pred = z_e / (st.volume1 + st.dvolume1 * twist_mid)
+    return jnp.where(st.use > 0.5, pred, p_next)
 
 
 def flatten_own_axis(pressure, firing_deg, step_deg):

@@ -20,7 +20,14 @@ from jax.flatten_util import ravel_pytree
 
 import jaxengine as je
 
-from ._crank_model import flatten_own_axis, predictor_pressure, simulate_crank, throw_tables
+from ._crank_model import (
+    StageTerms,
+    flatten_own_axis,
+    predictor_pressure,
+    simulate_crank,
+    stage_terms,
+    throw_tables,
+)
 from ._data import require, result_and_ops, with_op_axis
 
 
@@ -36,6 +43,7 @@ class CrankCase(eqx.Module):
     rotor: jax.Array  # dynamometer rotor inertia on the load mass
     measured: jax.Array  # [n_meas, n_signals] rad/s
     weight: jax.Array  # [n_signals] 1 / noise
+    stage: StageTerms | None  # rebuilds the stage-2 pressure from the model's twist (or None)
     step_deg: float = eqx.field(static=True)
     substeps: int = eqx.field(static=True)
 
@@ -54,6 +62,10 @@ class CrankReport:
       the noise level when `noise_rad_s` is the sensor noise), `converged`, `message`,
       `at_bounds` (names of parameters on their bounds), `total_inertia` (kg m^2),
       `load_torque` [n_ops, n_cycles] N m, `method`, `train_report` (optax only).
+    - `crb_std`: Cramer-Rao bound, the standard deviation of each combination
+      `singular_vectors[k] . log p` that white noise of `noise_rad_s` leaves (1 / sigma_k; a
+      relative error for small values); scale by `final_residual` when the residual is the
+      better noise estimate.
     """
 
     names: tuple
@@ -74,6 +86,7 @@ class CrankReport:
     load_torque: np.ndarray
     method: str
     train_report: object = None
+    crb_std: np.ndarray = None
 
     def summary(self) -> str:
         """A few lines for logs and the CLI."""
@@ -149,6 +162,7 @@ def crank_cases(spec, data, *, signals=("sensor", "encoder"), noise_rad_s=1.0, s
     for o in range(n_ops):
         flat = flatten_own_axis(pressure[o], firing, step)
         coarse = flat[i0:i1 + 1]
+        st = None
         if substeps > 1:  # cubic spline between the recorded samples
             from scipy.interpolate import CubicSpline
 
@@ -156,8 +170,11 @@ def crank_cases(spec, data, *, signals=("sensor", "encoder"), noise_rad_s=1.0, s
             pstage = pfine[1:]
         else:  # the simulator's grid: its second stage sees the Euler-predicted pressure
             pfine = coarse
-            pstage = (predictor_pressure(spec, flat, step)[i0:i1] if stage_predictor
-                      else coarse[1:])
+            pstage = (predictor_pressure(spec, flat, step)[i0:i1]
+                      if stage_predictor == "nominal" else coarse[1:])
+            if stage_predictor in (True, "closed"):  # rebuilt in the step from the model's twist
+                st = {k: jnp.asarray(a[i0:i1]) for k, a in stage_terms(
+                    spec, flat, step, closed_only=stage_predictor == "closed").items()}
         mflat = np.stack([m[o].reshape(-1) for m in meas], -1)[i0:i1 + 1]
         # Friction: the simulator's FMEP of the previous cycle's mean peak pressure.
         cyc_flat = np.floor(flat_idx).astype(int) // s
@@ -186,10 +203,13 @@ def crank_cases(spec, data, *, signals=("sensor", "encoder"), noise_rad_s=1.0, s
             friction=jnp.asarray(friction), cycle=jnp.asarray(cyc_flat),
             rotor=jnp.asarray(float(spec.dynamometer.inertia if rotor_inertia is None
                                     else rotor_inertia)),
-            measured=jnp.asarray(mflat),
+            measured=jnp.asarray(mflat), stage=st,
         ))
         omega_start.append(mflat[0, 0])
-    stacked = {k: jnp.stack([c[k] for c in cases]) for k in cases[0]}
+    stacked = {k: jax.tree.map(lambda *a: jnp.stack(a), *[c[k] for c in cases])
+               for k in cases[0] if k != "stage"}
+    stacked["stage"] = (None if cases[0]["stage"] is None else StageTerms(
+        **{k: jnp.stack([c["stage"][k] for c in cases]) for k in cases[0]["stage"]}))
     batch = CrankCase(**stacked, weight=jnp.broadcast_to(jnp.asarray(1.0 / noise), (n_ops,
                                                                                      len(signals))),
                       step_deg=fine, substeps=int(substeps))
@@ -203,7 +223,11 @@ def _window_mean(pressure, meas, load, width):
     """Ensemble average, as a bench does: the mean of every run of `width` consecutive cycles
     (sliding by one), so the record keeps `width` cycles with the noise of each sample divided by
     sqrt(n_windows). The crank model is nearly linear in the pressure, so the mean speed is the
-    response to the mean pressure (and the mean initial state, fitted as before)."""
+    response to the mean pressure (and the mean initial state, fitted as before). Sliding rather
+    than disjoint runs: the measured pressure's noise drives the model (an input error that
+    biases the dampings up), and the sliding mean divides it by sqrt(n - width + 1), not
+    sqrt(n / width); the runs' speed noise is then correlated (the Cramer-Rao bound of the white
+    fit is ~sqrt(2) too optimistic for width 2)."""
     n_cyc = pressure.shape[1]
     if not 1 <= width <= n_cyc:
         raise ValueError(f"average_cycles must be between 1 and the {n_cyc} recorded cycles, "
@@ -230,10 +254,13 @@ class _Problem(eqx.Module):
         return eqx.tree_at(lambda c: (c.inertia, c.stiffness, c.damping), self.spec.crank,
                            (p[:n], p[n:2 * n - 1], p[2 * n - 1:]))
 
-    def residual_one(self, crank, case, twist, domega, omega_start, load):
+    def residual_one(self, crank, case, twist, domega, omega_start, load, friction=None):
         ref = self.spec.crank.load_mass
         twist0 = 1e-4 * twist * (jnp.arange(twist.shape[0]) != ref)
         omega0 = omega_start + domega
+        if friction is not None:  # per-cycle correction (N m per throw) of the FMEP estimate
+            case = eqx.tree_at(lambda c: c.friction, case,
+                               case.friction + friction[case.cycle[:-1]][:, None])
         omegas = simulate_crank(crank, self.spec, case, twist0, omega0, load)
         model = omegas[::case.substeps][:, jnp.array(self.masses)]
         return (model - case.measured) * case.weight
@@ -242,8 +269,8 @@ class _Problem(eqx.Module):
         """The weighted residual [n_ops, n_meas, n_signals] (plain autodiff: reverse mode)."""
         cases, omega_start = args
         crank = self.crank(y["z"])
-        return jax.vmap(self.residual_one, in_axes=(None, 0, 0, 0, 0, 0))(
-            crank, cases, y["twist"], y["domega"], omega_start, y["load"])
+        return jax.vmap(self.residual_one, in_axes=(None, 0, 0, 0, 0, 0, 0))(
+            crank, cases, y["twist"], y["domega"], omega_start, y["load"], y.get("friction"))
 
     def residual(self, y, args):
         """The weighted residual, with a forward-mode derivative that uses the block structure:
@@ -256,22 +283,25 @@ class _Problem(eqx.Module):
         """(dr/dz [n_ops, rows, P], dr/d(own nuisance) [n_ops, rows, 2 N_L + n_cycles])."""
         cases, omega_start = args
 
-        def one(case, twist, domega, om, load):
-            def res(z, nz):
-                n = twist.shape[0]
-                return self.residual_one(self.crank(z), case, nz[:n], nz[n:2 * n], om,
-                                         nz[2 * n:]).reshape(-1)
+        def one(case, twist, domega, om, load, friction):
+            n, k = twist.shape[0], load.shape[0]
 
-            nz = jnp.concatenate([twist, domega, load])
+            def res(z, nz):
+                fr = None if friction is None else nz[2 * n + k:]
+                return self.residual_one(self.crank(z), case, nz[:n], nz[n:2 * n], om,
+                                         nz[2 * n:2 * n + k], fr).reshape(-1)
+
+            nz = _nuisance_one(twist, domega, load, friction)
             return jax.jacfwd(res, argnums=(0, 1))(y["z"], nz)
 
-        return jax.vmap(one)(cases, y["twist"], y["domega"], omega_start, y["load"])
+        return jax.vmap(one)(cases, y["twist"], y["domega"], omega_start, y["load"],
+                             y.get("friction"))
 
 
 def identify_crank(spec, data, *, method="lm", signals=("sensor", "encoder"), noise_rad_s=1.0,
                    substeps=1, ops=None, bound=20.0, max_steps=100, rtol=None, atol=None,
                    threshold=1e-3, optimizer=None, steps=3000, progress=False, rotor_inertia=None,
-                   average_cycles=None):
+                   average_cycles=None, fit_friction=True):
     """Identify `spec.crank` (inertias, stiffnesses, dampings) from measured speed and pressure.
 
     **Arguments:**
@@ -289,6 +319,10 @@ def identify_crank(spec, data, *, method="lm", signals=("sensor", "encoder"), no
     - `average_cycles`: ensemble-average each operating point's record into its mean run of this
       many consecutive cycles before fitting (noise weight scaled by 1/sqrt(windows)): long
       noisy records at the cost of a short one. None fits the record as it is.
+    - `fit_friction`: fit a per-cycle correction of the friction torque on the throws (estimated
+      from the spec's FMEP law at the peak pressures) as one more nuisance per cycle: a friction
+      step at a cycle boundary rings the free end, and the first cycles' peaks are not in the
+      record.
 
     **Returns:** `(spec_fitted, CrankReport)`.
 
@@ -316,6 +350,8 @@ def identify_crank(spec, data, *, method="lm", signals=("sensor", "encoder"), no
     n_ops = init["load"].shape[0]
     y0 = {"z": jnp.zeros(3 * n_l - 2), "twist": jnp.zeros((n_ops, n_l)),
           "domega": jnp.zeros((n_ops, n_l)), "load": jnp.asarray(init["load"], float)}
+    if fit_friction:
+        y0["friction"] = jnp.zeros_like(y0["load"])
     args = (cases, jnp.asarray(init["omega"], float))
     eps = float(jnp.finfo(jnp.result_type(float)).eps)
     rtol = (1e-7 if eps < 1e-10 else 1e-5) if rtol is None else rtol
@@ -326,8 +362,10 @@ def identify_crank(spec, data, *, method="lm", signals=("sensor", "encoder"), no
     # Scaling: every unknown in units of its own Jacobian column at the start, so LM's damping
     # (and Adam's step) treat a log-stiffness and a load torque alike.
     flat0, unravel = ravel_pytree(y0)
-    norms = jnp.linalg.norm(_jacobian(problem, y0, args), axis=0)
-    scale = unravel(jnp.where(norms > 0, 1.0 / jnp.maximum(norms, 1e-300), 1.0))
+    jac0 = _jacobian(problem, y0, args)
+    norms = jnp.linalg.norm(jac0, axis=0)
+    flat_scale = jnp.where(norms > 0, 1.0 / jnp.maximum(norms, 1e-300), 1.0)
+    scale = unravel(flat_scale)
     scaled = _Scaled(problem, y0, scale)
     u0 = jax.tree_util.tree_map(jnp.zeros_like, y0)
     train_report = None
@@ -348,9 +386,17 @@ def identify_crank(spec, data, *, method="lm", signals=("sensor", "encoder"), no
         # residual than Adam in the same 800 steps (benchmarks/fit_crank.py)
         opt = optax.lbfgs() if optimizer is None else optimizer
         plain = _Scaled(problem, y0, scale, plain=True)
-        u, train_report = train(u0, lambda q, _: jnp.sum(plain(q, args) ** 2),
+        # Preconditioning: descend in w with u = V diag(1/s) w, the SVD of the scaled Jacobian
+        # at the start (J = U S V^T), so the Gauss-Newton Hessian there is the identity: the
+        # singular values span ~1e4 and would otherwise set L-BFGS's pace.
+        _, s_j, vt_j = jnp.linalg.svd(jac0 * flat_scale[None], full_matrices=False)
+        to_u = vt_j.T / jnp.maximum(s_j, 1e-8 * s_j[0])[None]
+        _, unravel_u = ravel_pytree(u0)
+        w, train_report = train(jnp.zeros(to_u.shape[1]),
+                                lambda q, _: jnp.sum(plain(unravel_u(to_u @ q), args) ** 2),
                                 {"dummy": jnp.zeros((1,))}, optimizer=opt, steps=steps,
                                 progress=progress, description="crank fit (optax)")
+        u = unravel_u(to_u @ w)
         iterations = train_report.steps
         losses = train_report.train_loss
         tail = losses[-max(len(losses) // 10, 2):]
@@ -376,8 +422,15 @@ def identify_crank(spec, data, *, method="lm", signals=("sensor", "encoder"), no
         final_residual=final, converged=ok, message=message, at_bounds=at_bounds,
         total_inertia=float(jnp.sum(crank_fit.inertia)), load_torque=np.asarray(y["load"]),
         method="levenberg-marquardt" if method == "lm" else "optax", train_report=train_report,
+        crb_std=1.0 / np.maximum(sv, 1e-300),
     )
     return fitted, report
+
+
+def _nuisance_one(twist, domega, load, friction):
+    """One operating point's nuisance unknowns as one vector (the block Jacobian's order)."""
+    parts = [twist, domega, load] + ([] if friction is None else [friction])
+    return jnp.concatenate(parts, -1)
 
 
 @eqx.filter_custom_jvp
@@ -394,7 +447,7 @@ def _residual_block_jvp(primals, tangents):
                                {k: None for k in y} if t is None else t, y,
                                is_leaf=lambda a: a is None)
     jz, jn = problem.block_jacobian(y, args)
-    tn = jnp.concatenate([t["twist"], t["domega"], t["load"]], -1)
+    tn = _nuisance_one(t["twist"], t["domega"], t["load"], t.get("friction"))
     dr = jnp.einsum("orp,p->or", jz, t["z"]) + jnp.einsum("orq,oq->or", jn, tn)
     r = problem.residual_plain(y, args)
     return r, dr.reshape(r.shape)
