@@ -2,12 +2,23 @@
 
 A 100-cycle batch (10 dmb-i4 operating points x 10 recorded cycles, float32): d(sum IMEP)/d(spec)
 w.r.t. every spec array, against the forward pass, compile apart; XLA's temp-buffer sizes from
-the compiled executables. Writes benchmarks/results/gradient_cost.json.
+the compiled executables; also the gradient with `LinearlyImplicitTrapezoid(remat_cycles=False)`
+(every cycle's states kept, no recomputation sweep). Writes benchmarks/results/gradient_cost.json.
+
+Where the time goes: the compiled step loops (one loop iteration = one output interval of
+`output_step_deg / step_deg` solver steps) are read from the optimised HLO: XLA kernels
+("fusions") per iteration of the forward loop, the loop the gradient's forward sweep runs and
+its backward loop, the backward's kernels attributed to the innermost jaxengine function of
+each kernel's root op. On this CPU the loops are bound by the per-kernel cost of tiny
+[lanes, cylinders] arrays, so the kernel count is the machine-independent part of the ratio.
 
 Run: python benchmarks/gradient_cost.py
 """
 
+import collections
 import json
+import os
+import re
 import time
 from pathlib import Path
 
@@ -18,6 +29,74 @@ import jax.numpy as jnp
 import jaxengine as je
 
 
+def _computations(text):
+    comps, cur = {}, None
+    for line in text.split("\n"):
+        m = re.match(r"^(?:ENTRY )?%?([\w.\-]+) .*\{$", line)
+        if m and not line.startswith(" "):
+            cur = comps.setdefault(m.group(1), [])
+        elif cur is not None:
+            cur.append(line)
+    return comps
+
+
+def _frames(text):
+    """stack_frame_id -> innermost (file, function) frames, from the HLO's stack-frame tables."""
+    files, funcs, locs, frames, sec = {}, {}, {}, {}, None
+    for line in text.split("\n"):
+        s = line.strip()
+        if s in ("FileNames", "FunctionNames", "FileLocations", "StackFrames"):
+            sec = s
+            continue
+        m = re.match(r"(\d+) (.*)", s)
+        if sec is None or not m:
+            if s.startswith("%") and sec == "StackFrames":
+                break
+            continue
+        i, v = int(m.group(1)), m.group(2)
+        if sec == "FileNames":
+            files[i] = v.strip('"').split("/")[-1]
+        elif sec == "FunctionNames":
+            funcs[i] = v.strip('"')
+        elif sec == "FileLocations":
+            mm = re.search(r"file_name_id=(\d+) function_name_id=(\d+)", v)
+            locs[i] = (files[int(mm.group(1))], funcs[int(mm.group(2))])
+        else:
+            mm = re.search(r"file_location_id=(\d+)(?: parent_frame_id=(\d+))?", v)
+            frames[i] = (int(mm.group(1)), int(mm.group(2)) if mm.group(2) else None)
+
+    def innermost(fid):
+        seen = set()
+        while fid in frames and fid not in seen:
+            seen.add(fid)
+            loc, parent = frames[fid]
+            if locs[loc][0] not in ("gradient_cost.py", "_prebuilt.py", "_module.py"):
+                return locs[loc][1]
+            fid = parent
+        return "?"
+
+    return innermost
+
+
+def loop_profile(compiled, trip_count):
+    """Kernels per iteration of each compiled loop with `trip_count` iterations, and for the
+    largest such loop (the backward one in a gradient) the kernels per jaxengine function."""
+    text = compiled.as_text()
+    comps = _computations(text)
+    out = []
+    for line in text.split("\n"):
+        m = re.search(r"while\(.*body=%([\w.\-]+).*\"known_trip_count\":\{\"n\":\"(\d+)", line)
+        if m and int(m.group(2)) == trip_count:
+            out.append((m.group(1), sum(" fusion(" in x for x in comps[m.group(1)])))
+    innermost = _frames(text)
+    by_function = collections.Counter()
+    for x in comps[max(out, key=lambda t: t[1])[0]] if out else []:
+        if " fusion(" in x:
+            f = re.search(r"stack_frame_id=(\d+)", x)
+            by_function[innermost(int(f.group(1))) if f else "?"] += 1
+    return [n for _, n in out], dict(by_function.most_common(12))
+
+
 def measure() -> dict:
     """Time forward and reverse mode on the 100-cycle batch (in the current dtype)."""
     spec = je.presets.get("dmb-i4")
@@ -26,13 +105,21 @@ def measure() -> dict:
                             intake_pressure_bar=jnp.linspace(0.5, 1.0, n_ops))
     keys = jax.random.split(jax.random.key(1), n_ops)
 
-    def loss(s):
-        res = jax.vmap(lambda o, k: je.simulate(s, o, n_cycles=10, key=k))(ops, keys)
-        return jnp.sum(res.imep_pa) / 1e5
+    def make_loss(solver):
+        def loss(s):
+            res = jax.vmap(lambda o, k: je.simulate(s, o, n_cycles=10, key=k, solver=solver))(
+                ops, keys)
+            return jnp.sum(res.imep_pa) / 1e5
+        return loss
+
+    loss = make_loss(je.LinearlyImplicitTrapezoid())
+    # the option that keeps every cycle's states instead of recomputing each cycle
+    loss_keep = make_loss(je.LinearlyImplicitTrapezoid(remat_cycles=False))
 
     out = {"jax": jax.__version__, "diffrax": diffrax.__version__, "device": str(jax.devices()[0]),
-           "cycles": n_ops * 10}
-    for name, fn in (("forward", jax.jit(loss)), ("gradient", jax.jit(jax.grad(loss)))):
+           "cycles": n_ops * 10, "load_average_start": os.getloadavg()[0]}
+    for name, fn in (("forward", jax.jit(loss)), ("gradient", jax.jit(jax.grad(loss))),
+                     ("gradient_keep_cycles", jax.jit(jax.grad(loss_keep)))):
         t0 = time.perf_counter()
         compiled = fn.lower(spec).compile()
         out[name + "_compile_s"] = time.perf_counter() - t0
@@ -41,12 +128,17 @@ def measure() -> dict:
         for _ in range(3):
             jax.block_until_ready(compiled(spec))
         out[name + "_s"] = (time.perf_counter() - t0) / 3
+        out[name + "_kernels_per_loop_iteration"], top = loop_profile(compiled, 720)
+        if name == "gradient":
+            out["gradient_backward_kernels_by_function"] = top
         try:
             ma = compiled.memory_analysis()
             out[name + "_temp_mb"] = ma.temp_size_in_bytes / 2**20
         except Exception as err:  # backend-dependent
             out[name + "_temp_mb"] = f"unavailable: {err}"
     out["ratio"] = out["gradient_s"] / out["forward_s"]
+    out["ratio_keep_cycles"] = out["gradient_keep_cycles_s"] / out["forward_s"]
+    out["load_average_end"] = os.getloadavg()[0]
     out["target_ratio_max"] = 5.0
     return out
 

@@ -19,63 +19,86 @@ def chain_apply(coefficients, values):
     """
     diff = values[..., 1:] - values[..., :-1]  # v_{i+1} - v_i
     force = coefficients * diff
-    zero = jnp.zeros_like(values[..., :1])
-    return jnp.concatenate([zero, force], -1) - jnp.concatenate([force, zero], -1)
+    return _shift_up(force) - _shift_down(force)
 
 
 def chain_diagonals(coefficients):
     """(diagonal [N_L], off-diagonal [N_L-1]) of the chain matrix."""
-    zero = jnp.zeros_like(coefficients[..., :1])
-    diag = jnp.concatenate([zero, coefficients], -1) + jnp.concatenate([coefficients, zero], -1)
-    return diag, -coefficients
+    return _shift_up(coefficients) + _shift_down(coefficients), -coefficients
 
 
 def solve_tridiagonal(diag, off, rhs):
-    """Solve the symmetric tridiagonal system (diag, off) x = rhs (Thomas algorithm).
+    """Solve the symmetric tridiagonal system (diag, off) x = rhs.
 
-    Unrolled over the few masses so XLA fuses it into element-wise work: no LU call per step.
+    x = A^-1 rhs with the dense inverse from `tridiagonal_inverse` (Thomas on the unit vectors,
+    unrolled over the few masses so XLA fuses it into element-wise work: no LU call per step).
     Wrapped in `lax.custom_linear_solve` (symmetric): forward and reverse mode differentiate
-    the solve, not the elimination, so the adjoint is one more Thomas solve with the same
-    matrix (A^-T = A^-1) plus the cotangent of A through the tridiagonal mat-vec.
+    the solve, not the elimination, so the adjoint is one more product with the same inverse
+    (A^-T = A^-1) plus the cotangent of A through the tridiagonal mat-vec. Solves with the same
+    matrix (the two stages of a solver step, and their transposes in reverse mode) share one
+    inverse after XLA's common-subexpression elimination; each solve is then one multiply-and-sum
+    instead of a serial chain of per-mass scalars (which, in reverse mode, XLA splits into one
+    kernel per mass).
     """
-
-    def matvec(x):
-        return diag * x + _shift_down(off * x[..., 1:]) + _shift_up(off * x[..., :-1])
-
-    def solve(_, b):
-        return _thomas(jax.lax.stop_gradient(diag), jax.lax.stop_gradient(off), b)
-
-    return jax.lax.custom_linear_solve(matvec, rhs, solve, symmetric=True)
+    return solve_with_inverse(tridiagonal_inverse(diag, off), diag, off, rhs)
 
 
-def _shift_down(v):
-    """[..., n-1] -> [..., n]: v padded with a zero at the end (row i gets off_i x_{i+1})."""
-    return jnp.concatenate([v, jnp.zeros_like(v[..., :1])], -1)
+def tridiagonal_inverse(diag, off):
+    """Dense inverse [..., n, n] of the symmetric tridiagonal (diag, off) (Thomas on the unit
+    vectors); with `solve_with_inverse`, for several solves with one matrix.
 
-
-def _shift_up(v):
-    """[..., n-1] -> [..., n]: v padded with a zero at the start (row i gets off_{i-1} x_{i-1})."""
-    return jnp.concatenate([jnp.zeros_like(v[..., :1]), v], -1)
-
-
-def _thomas(diag, off, rhs):
+    One elimination over the few masses with whole rows as right-hand sides, so every later
+    solve (and its reverse-mode transpose, A^-T = A^-1) is one multiply-and-sum instead of a
+    serial chain of per-mass scalars.
+    """
     n = diag.shape[-1]
-    c_prime = []
-    d_prime = []
-    c_prev = None
-    d_prev = None
+    eye = jnp.eye(n, dtype=diag.dtype)
+    c_prev = d_prev = None
+    c_prime, d_prime = [], []
     for i in range(n):
         denom = diag[..., i] if i == 0 else diag[..., i] - off[..., i - 1] * c_prev
         c_i = off[..., i] / denom if i < n - 1 else None
-        d_i = (rhs[..., i] if i == 0 else rhs[..., i] - off[..., i - 1] * d_prev) / denom
+        num = eye[i] if i == 0 else eye[i] - off[..., i - 1, None] * d_prev
+        d_i = num / denom[..., None]
         c_prime.append(c_i)
         d_prime.append(d_i)
         c_prev, d_prev = c_i, d_i
     x = [None] * n
     x[n - 1] = d_prime[n - 1]
     for i in range(n - 2, -1, -1):
-        x[i] = d_prime[i] - c_prime[i] * x[i + 1]
-    return jnp.stack(x, -1)
+        x[i] = d_prime[i] - c_prime[i][..., None] * x[i + 1]
+    return jnp.stack(x, -2)
+
+
+def solve_with_inverse(inverse, diag, off, rhs):
+    """Solve (diag, off) x = rhs given `tridiagonal_inverse(diag, off)`; differentiable in all
+    three like `solve_tridiagonal` (the inverse itself is not differentiated)."""
+
+    def matvec(x):
+        return diag * x + _shift_down(off * x[..., 1:]) + _shift_up(off * x[..., :-1])
+
+    inv = jax.lax.stop_gradient(inverse)
+
+    def solve(_, b):
+        return jnp.sum(inv * b[..., None, :], -1)
+
+    return jax.lax.custom_linear_solve(matvec, rhs, solve, symmetric=True)
+
+
+def _pad_last(v, before, after):
+    """Zero-pad the last axis (a pad, not a concatenate: its transpose is one slice, which XLA
+    fuses into the reverse-mode consumers)."""
+    return jnp.pad(v, [(0, 0)] * (v.ndim - 1) + [(before, after)])
+
+
+def _shift_down(v):
+    """[..., n-1] -> [..., n]: v padded with a zero at the end (row i gets off_i x_{i+1})."""
+    return _pad_last(v, 0, 1)
+
+
+def _shift_up(v):
+    """[..., n-1] -> [..., n]: v padded with a zero at the start (row i gets off_{i-1} x_{i-1})."""
+    return _pad_last(v, 1, 0)
 
 
 def throw_matrix(spec) -> np.ndarray:
@@ -128,13 +151,29 @@ def modal_analysis(spec):
     return omega / (2 * jnp.pi), shapes, zeta
 
 
+def _contiguous_throws(spec):
+    """First mass of the throws when cylinder c sits on mass first + c (one throw per mass, in
+    order, as in every preset), else None."""
+    idx = tuple(spec.crank.cylinder_mass)
+    return idx[0] if idx == tuple(range(idx[0], idx[0] + len(idx))) else None
+
+
 def mass_to_throws(spec, values):
-    """Per-mass values [..., N_L] -> per-cylinder values [..., n_cyl] (static gather)."""
+    """Per-mass values [..., N_L] -> per-cylinder values [..., n_cyl] (static gather).
+
+    Contiguous throws take one slice (its reverse-mode transpose is one pad), not a stack of
+    per-mass slices (a pad and a sum per mass in reverse mode)."""
+    first = _contiguous_throws(spec)
+    if first is not None:
+        return values[..., first:first + len(spec.crank.cylinder_mass)]
     return jnp.stack([values[..., i] for i in spec.crank.cylinder_mass], -1)
 
 
 def throws_to_masses(spec, values):
     """Per-cylinder values [..., n_cyl] -> per-mass sums [..., N_L] (static scatter-add)."""
+    first = _contiguous_throws(spec)
+    if first is not None:
+        return _pad_last(values, first, spec.crank.n_masses - first - values.shape[-1])
     zero = jnp.zeros_like(values[..., 0])
     out = []
     for i in range(spec.crank.n_masses):

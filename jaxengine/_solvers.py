@@ -7,10 +7,11 @@ gamma = 1/2, order 2 for any Jacobian approximation):
 
 with W = I - (h/2) J and J the Jacobian of the *linear torsional* part (springs, dampers,
 twist kinematics, current inertias, 1/omega frozen) plus the diagonal gas-exchange stiffness of
-each cylinder's mass (pressure equalisation through an open valve, see `_dynamics`). On the thermodynamic states J = 0 and the
-scheme is Heun's method; on the crank train it is the trapezoidal rule, A-stable and free of
-numerical damping, so the stiff torsional modes (kHz, DESIGN.md) neither blow up at 600 rpm nor
-leak energy. W reduces to one symmetric tridiagonal solve per stage (Thomas, unrolled).
+each cylinder's mass (pressure equalisation through an open valve, see `_dynamics`). On the
+thermodynamic states J = 0 and the scheme is Heun's method; on the crank train it is the
+trapezoidal rule, A-stable and free of numerical damping, so the stiff torsional modes (kHz,
+DESIGN.md) neither blow up at 600 rpm nor leak energy. W reduces to one symmetric tridiagonal
+solve per stage (`_crank.solve_tridiagonal`: one inverse per step, shared by both stages).
 Both stages sit on grid points, so every angle-only quantity is tabulated once per run.
 """
 
@@ -30,6 +31,11 @@ class AbstractEngineSolver(eqx.Module):
 class LinearlyImplicitTrapezoid(AbstractEngineSolver):
     """Fast fixed-step default (see the module docstring); the step is `simulate(step_deg=)`.
 
+    `remat_cycles` (reverse mode only): True (default) recomputes each cycle from its start
+    state on the way back, so memory holds one cycle per operating point; False keeps every
+    output sample's state of every cycle instead (no recomputation sweep; memory grows with
+    cycles x samples: about 0.25 MB per cycle and operating point at the default steps, float32).
+
     !!! example
         ```python
         import jax, jaxengine as je
@@ -37,6 +43,8 @@ class LinearlyImplicitTrapezoid(AbstractEngineSolver):
                           key=jax.random.key(0), solver=je.LinearlyImplicitTrapezoid())
         ```
     """
+
+    remat_cycles: bool = eqx.field(static=True, default=True)
 
     def step(self, spec, flags, cond, cyc, ang0, ang1, y, h):
         """One step of size h (rad) from the grid point of ang0 to that of ang1."""
