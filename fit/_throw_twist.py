@@ -57,23 +57,33 @@ def _flat_inputs(spec, result, theta):
 
 def _mass_forces(spec, crank, flat_p, flat_om, step_deg):
     """External + inertial torque on every mass at the flywheel's acceleration [O, N, N_L] and
-    the angle-dependent inertias [O, N, N_L] (N m, kg m^2)."""
-    from jaxengine._crank import throws_to_masses
-
+    the angle-dependent inertias [O, N, N_L] (N m, kg m^2; jax arrays)."""
     g = spec.geometry
     n = flat_p.shape[1]
     theta1 = -360.0 + step_deg * np.arange(n)
-    dx, ddx = (np.asarray(a) for a in throw_tables(spec, jnp.asarray(theta1)))
+    dx, ddx = throw_tables(spec, jnp.asarray(theta1))
     r = float(kinematics.crank_radius(g.stroke, g.conrod, g.pin_offset))
-    area = float(g.piston_area)
-    m_a, m_b = float(g.reciprocating_mass), float(g.rotating_mass)
-    gas = (flat_p - float(spec.gas.crankcase_pressure)) * area * dx
+    dtype = jnp.asarray(1.0).dtype
+    cast = lambda a: jnp.asarray(a, dtype)
+    return _forces(cast(flat_p), cast(flat_om), cast(dx), cast(ddx), cast(crank.inertia),
+                   cast(spec.gas.crankcase_pressure), cast(g.piston_area),
+                   cast(g.reciprocating_mass), cast(g.rotating_mass * r**2),
+                   cast(step_deg * DEG), cyl_mass=tuple(spec.crank.cylinder_mass))
+
+
+@functools.partial(jax.jit, static_argnames=("cyl_mass",))
+def _forces(flat_p, flat_om, dx, ddx, inertia0, p_case, area, m_a, j_rot, h, *, cyl_mass):
+    """`_mass_forces`' arithmetic: gas torque (p - p_case) A x', mass torque -m_A x' x'' w^2,
+    inertia J_i + m_B r^2 + m_A x'^2, all at the flywheel's speed and acceleration."""
+    n_l = inertia0.shape[-1]
+    to_m = lambda a: jnp.stack([sum((a[..., c] for c, i in enumerate(cyl_mass) if i == m),
+                                    jnp.zeros_like(a[..., 0])) for m in range(n_l)], -1)
     om = flat_om[..., None]
+    gas = (flat_p - p_case) * area * dx
     mass_t = -m_a * dx * ddx * om**2
-    alpha = flat_om * np.gradient(flat_om, step_deg * DEG, axis=-1)  # d omega / dt
-    j_throw = m_b * r**2 + m_a * dx**2
-    to_m = lambda a: np.asarray(throws_to_masses(spec, jnp.asarray(a)))
-    inertia = np.asarray(crank.inertia, float) + to_m(np.broadcast_to(j_throw, gas.shape))
+    alpha = flat_om * jnp.gradient(flat_om, h, axis=-1)  # d omega / dt
+    inertia = inertia0 + to_m(j_rot + m_a * dx**2)
+    inertia = jnp.broadcast_to(inertia, flat_p.shape[:2] + (n_l,))
     force = to_m(gas + mass_t) - inertia * alpha[..., None]
     return force, inertia
 
@@ -178,10 +188,10 @@ def throw_twist(spec, result, theta, *, method="dynamic", crank=None):
     flat_p, flat_om, s = _flat_inputs(spec, result, theta)
     force, inertia = _mass_forces(spec, crank, flat_p, flat_om, step)
     if method == "dynamic":  # started from the static twist at the record's first sample
-        tw = _dynamic(spec, crank, force, inertia, flat_om, _statics(spec, crank, force[:, 0]),
-                      step)
+        tw0 = _statics(spec, crank, np.asarray(force[:, 0], float))
+        tw = _dynamic(spec, crank, force, inertia, flat_om, tw0, step)
     elif method == "quasi_static":
-        tw = _statics(spec, crank, force)
+        tw = _statics(spec, crank, np.asarray(force, float))
     else:
         raise ValueError(f"throw_twist: method must be 'quasi_static' or 'dynamic', got "
                          f"{method!r}")
