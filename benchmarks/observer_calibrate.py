@@ -21,6 +21,9 @@ dmb-i4 600-6000 rpm x 0.4-1.0 bar, seed 42):
   median energy fraction is a misfire) on the dmb-i4 set with pitch errors: detection and false
   alarms per ratio.
 
+- `refine`: the offline refinement's residual scale, prior and debiasing
+  (`estimators._observer_refine`) on si-1cyl at 1800 / 4200 rpm x 0.32 / 0.95 bar (seed 5).
+
 Writes benchmarks/results/observer_calibrate.json (the constants in the package are these).
 
 Run: python benchmarks/observer_calibrate.py [--part model|schedule|misfire|all]
@@ -204,11 +207,58 @@ def part_misfire():
     return out
 
 
+def part_refine():
+    """The offline refinement's constants (`estimators._observer_refine`: SPEED_ERROR, PRIOR,
+    DEBIAS) on si-1cyl design points 1800 / 4200 rpm x 0.32 / 0.95 bar, seed 5, 12 cycles."""
+    import estimators._observer_refine as ref
+
+    spec = je.presets.get("si-1cyl")
+    sp = np.array([1800.0, 1800.0, 4200.0, 4200.0])
+    pi = np.array([0.32, 0.95, 0.32, 0.95])
+    ops = je.OperatingPoint(speed_rpm=jnp.asarray(sp), intake_pressure_bar=jnp.asarray(pi))
+    keys = jax.random.split(jax.random.key(5), sp.size)
+    res = jax.jit(jax.vmap(lambda o, k: je.simulate(spec, o, n_cycles=12, key=k)))(ops, keys)
+    wheel = je.sensors.ToothedWheel("60-2", offset_deg=-84.0)
+    tt = je.sensors.toothed_wheel(res, wheel, timer_hz=4e7)
+    kw = dict(speed_rpm=sp, intake_pressure_bar=pi, n_cycles=12,
+              wiebe=estimators.calibration_wiebe(res))
+    p = np.asarray(res.pressure)[:, 1:-1]
+    keep = (ref.SPEED_ERROR, dict(ref.PRIOR), ref.DEBIAS)
+    variants = {
+        "online": None,
+        "package": keep,
+        "speed_error_0.002": (0.002, keep[1], True),
+        "speed_error_0.03": (0.03, keep[1], True),
+        "no_ivc_anchor (ivc prior 0.1)": (keep[0], {**keep[1], "log_ivc": 0.1}, True),
+        "no_debias": (keep[0], keep[1], False),
+    }
+    out = {"points": [{"speed_rpm": a, "intake_pressure_bar": b} for a, b in zip(sp, pi)]}
+    for name, v in variants.items():
+        if v is not None:
+            ref.SPEED_ERROR, ref.PRIOR, ref.DEBIAS = v
+        jax.clear_caches()
+        obs = estimators.observe_batch(spec, tt, offline=v is not None, **kw)
+        grid = np.asarray(obs.crank_angle_deg)[0]
+        ph = np.asarray(obs.pressure)[:, 1:-1]
+        worst = (np.abs(ph - p) / p)[..., window(grid)].max(-1)[..., 0]
+        pmax = p.max(-1)[..., 0]
+        perr = np.abs(np.nanmax(ph, -1)[..., 0] - pmax) / pmax
+        out[name] = {
+            load: {"p95_max_rel_err_W": float(np.percentile(worst[sel], 95)),
+                   "median_max_rel_err_W": float(np.median(worst[sel])),
+                   "pmax_mean_rel_err": float(perr[sel].mean())}
+            for load, sel in (("low", pi < 0.5), ("high", pi > 0.5))
+        }
+        print(name, out[name], flush=True)
+    ref.SPEED_ERROR, ref.PRIOR, ref.DEBIAS = keep
+    return out
+
+
 def main(part):
     out = json.loads(OUT.read_text()) if OUT.exists() else {}
     out.update({"jax": jax.__version__, "device": str(jax.devices()[0])})
     for name, fn in (("model", part_model), ("schedule", part_schedule),
-                     ("misfire", part_misfire)):
+                     ("misfire", part_misfire), ("refine", part_refine)):
         if part in (name, "all"):
             t0 = time.perf_counter()
             out[name] = fn()
@@ -220,5 +270,7 @@ def main(part):
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
-    ap.add_argument("--part", default="all", choices=["model", "schedule", "misfire", "all"])
+    ap.add_argument(
+        "--part", default="all", choices=["model", "schedule", "misfire", "refine", "all"]
+    )
     main(ap.parse_args().part)

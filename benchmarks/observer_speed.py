@@ -3,7 +3,8 @@
 Compile time apart from run time. Run time of the whole `observe_batch` call (edge handling in
 numpy, gain design and checks per point, the vmapped scan, the grid mapping, heat release) and of
 its jit stage alone. Baseline in the same run: the same observer looped over operating points in
-Python (one point per call), timed on 3 points and extrapolated to 25. Target: < 2 s.
+Python (one point per call), timed on 3 points and extrapolated to 25. Target: < 2 s. Also the
+offline call (`offline=True`: every cycle refined, `estimators.refine_record`).
 Writes benchmarks/results/observer_speed.json.
 
 Run: python benchmarks/observer_speed.py
@@ -49,6 +50,15 @@ def main():
         t0 = time.perf_counter()
         jax.block_until_ready(estimators.observe_batch(spec, tt, **kw).pressure)
         runs.append(time.perf_counter() - t0)
+    # Offline (recorded cycles refined, `offline=True`): compile apart, then the best of 3.
+    t0 = time.perf_counter()
+    jax.block_until_ready(estimators.observe_batch(spec, tt, offline=True, **kw).pressure)
+    first_off = time.perf_counter() - t0
+    off_runs = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        jax.block_until_ready(estimators.observe_batch(spec, tt, offline=True, **kw).pressure)
+        off_runs.append(time.perf_counter() - t0)
     # The jit stage alone, on the same inputs.
     captured = {}
     orig = _run_batch
@@ -101,6 +111,9 @@ def main():
         "run_s": min(runs),
         "run_s_all": runs,
         "jit_stage_run_s": min(jit_runs),
+        "offline_first_call_s (compile + run)": first_off,
+        "offline_run_s": min(off_runs),
+        "offline_run_s_all": off_runs,
         "cycles_per_s": n_ops * n_cycles / min(runs),
         "baseline_python_loop_s (extrapolated from 3 points)": loop,
         "speedup_vs_loop": loop / min(runs),

@@ -14,7 +14,9 @@ cycle's p_max. The default gains are scheduled on each record's speed noise and 
 (`estimators.scheduled_bandwidth`); the former fixed bandwidth 1.5 is kept as a variant. Also: the
 sliding modes (sign, super-twisting, pure Luenberger), robustness to a
 wrong Wiebe form factor (m + 1), efficiency (a 6.908 -> 4.6) and start (+-5 deg), a 10 MHz timer,
-and dmb-i4 at the same points (each cylinder observed in its own firing interval).
+and dmb-i4 at the same points (each cylinder observed in its own firing interval), each on line
+and offline (`observe_batch(..., offline=True)`: every recorded cycle's heat-release law fitted
+to the speed over that cycle, `estimators.refine_record`; variant "offline").
 Writes benchmarks/results/observer_targets.json.
 
 Run: python benchmarks/observer_targets.py [--quick]
@@ -133,6 +135,7 @@ def main(quick):
              "nu": estimators.scheduled_bandwidth(noise, ripple)}
         )
     variants = {
+        "offline": {"offline": True},
         "boundary": {},
         "boundary_fixed_bandwidth_1.5": {"bandwidth_per_rad": 1.5},
         "sign": {"mode": "sign"},
@@ -151,16 +154,16 @@ def main(quick):
         "start_plus_5deg": eqx.tree_at(lambda w: w.start_deg, wiebe, wiebe.start_deg + 5.0),
         "start_minus_5deg": eqx.tree_at(lambda w: w.start_deg, wiebe, wiebe.start_deg - 5.0),
     }
-    for name, w in shifted.items():
-        robust[name] = score(res, estimators.observe_batch(spec, tt, wiebe=w, **kw), load)
     spec_a = eqx.tree_at(lambda s: s.combustion.wiebe_a, spec, jnp.asarray(4.6))
-    robust["efficiency_a_4.6"] = score(
-        res, estimators.observe_batch(spec_a, tt, wiebe=wiebe, **kw), load
-    )
     tt10 = je.sensors.toothed_wheel(res, WHEEL, timer_hz=1e7)
-    robust["timer_10MHz"] = score(
-        res, estimators.observe_batch(spec, tt10, wiebe=wiebe, **kw), load
-    )
+    cases = {name: (spec, tt, w) for name, w in shifted.items()}
+    cases["efficiency_a_4.6"] = (spec_a, tt, wiebe)
+    cases["timer_10MHz"] = (spec, tt10, wiebe)
+    for name, (s_, t_, w_) in cases.items():
+        for suffix, off in (("", False), ("_offline", True)):
+            robust[name + suffix] = score(
+                res, estimators.observe_batch(s_, t_, wiebe=w_, offline=off, **kw), load
+            )
     for k, v in robust.items():
         print(k, json.dumps(v), flush=True)
     out["robustness"] = robust
@@ -170,9 +173,17 @@ def main(quick):
     imep4 = np.asarray(res4.imep_pa).mean((1, 2)) / 1e5
     load4 = np.where(imep4 <= 3.0, "low", np.where(imep4 >= 8.0, "high", "mid"))
     tt4 = je.sensors.toothed_wheel(res4, WHEEL, timer_hz=4e7)
-    obs4 = estimators.observe_batch(spec4, tt4, wiebe=estimators.calibration_wiebe(res4), **kw)
-    out["dmb_i4"] = score(res4, obs4, load4)
-    print("dmb-i4", json.dumps(out["dmb_i4"]))
+    for suffix, off in (("", False), ("_offline", True)):
+        obs4 = estimators.observe_batch(
+            spec4, tt4, wiebe=estimators.calibration_wiebe(res4), offline=off, **kw
+        )
+        out["dmb_i4" + suffix] = score(res4, obs4, load4)
+        print("dmb-i4" + suffix, json.dumps(out["dmb_i4" + suffix]), flush=True)
+    out["headline"] = (
+        "modes.offline: the recorded cycles refined offline (each cycle's heat-release law "
+        "fitted to the speed over the cycle, estimators.refine_record); modes.boundary is the "
+        "on-line observer"
+    )
     out["targets"] = {
         "speed_rms_over_ripple": "<= 0.05",
         "pressure_p95_low": "< 0.09",

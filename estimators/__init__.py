@@ -47,6 +47,7 @@ from ._observer_gains import (
     scheduled_bandwidth as scheduled_bandwidth,
 )
 from ._observer_model import ObserverModel as ObserverModel, observer_model as observer_model
+from ._observer_refine import refine_record as refine_record
 from ._smo import (
     ObserverState as ObserverState,
     ObserverTrace as ObserverTrace,

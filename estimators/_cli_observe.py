@@ -36,22 +36,29 @@ def observe(
         "boundary", "--mode", help="boundary | sign | super_twisting | luenberger"
     ),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out."),
+    online: bool = typer.Option(
+        False,
+        "--online",
+        help="Only the on-line (causal) observer; by default each recorded cycle's pressure is "
+        "refined offline with its heat-release law fitted to the speed over the cycle.",
+    ),
 ):
     """Estimate cylinder pressure, speed and heat release from the tooth edge times; flag
     misfires per cylinder (paper 000's Luenberger sliding-mode observer).
 
     Example: `jaxengine simulate --engine si-1cyl --speed 2000 --intake-pressure 0.8 --cycles 10
-    --out run.h5 && jaxengine observe --data run.h5 --out obs.h5`
+    --out run.h5 && jaxengine observe --data run.h5 --out obs.h5` (`pressure_pred` refined
+    offline, `pressure_online` the causal observer's; `--online` for that alone)
     """
     try:
-        _observe(data, out, mode, overwrite)
+        _observe(data, out, mode, overwrite, online)
     except typer.Exit:
         raise
     except (ValueError, OSError, KeyError) as e:
         _fail(str(e).splitlines()[0] if str(e) else type(e).__name__)
 
 
-def _observe(data, out, mode, overwrite):
+def _observe(data, out, mode, overwrite, online=False):
     import h5py
     import numpy as np
 
@@ -84,15 +91,18 @@ def _observe(data, out, mode, overwrite):
         n_cycles=n_cycles,
         n_samples=n_s,
         mode=mode,
+        offline=not online,
     )
     tmp = Path(str(out) + ".tmp")
     with h5py.File(tmp, "w") as f:
         f.attrs["format"] = "jaxengine-observation"
         f.attrs["source"] = str(data)
         f.attrs["mode"] = mode
+        f.attrs["offline"] = int(not online)
         f["crank_angle_deg"] = np.asarray(obs.crank_angle_deg)[0]
         f["pressure_true"] = np.asarray(res.pressure)
         f["pressure_pred"] = np.asarray(obs.pressure)
+        f["pressure_online"] = np.asarray(obs.pressure_online)
         f["omega_true"] = np.asarray(res.omega)
         f["omega_pred"] = np.asarray(obs.omega)
         f["heat_release"] = np.asarray(obs.heat_release)

@@ -39,7 +39,15 @@ class Observation(eqx.Module):
       plus the heat-equivalent of the speed the model could not explain over the cylinder's
       firing interval (see `event_energy_fraction`); 1 normal, about 0 a full misfire;
     - `innovation` [n] (rad/s), `ext_torque` [n] (N m) and `speed_correction` [n] (rad/s) per
-      tooth interval, `interval_end_deg` [n] (cylinder-1 angle of each interval's end, deg).
+      tooth interval, `interval_end_deg` [n] (cylinder-1 angle of each interval's end, deg);
+    - `pressure_online` [C, n_cyl, S] (Pa): the on-line (causal) observer's pressure; equal to
+      `pressure` unless the record was observed `offline`, where `pressure` is the refined
+      estimate (`estimators.refine_record`: each cycle's heat-release law fitted to the speed
+      over the whole cycle; `omega` the on-line speed plus its Wiener-weighted interval
+      innovations) and the heat release and flags stay the on-line observer's;
+    - `cycle_parameters` [C, n_cyl, 6]: the refined events' (start shift deg, log duration
+      factor, log energy factor, log IVC-pressure factor, initial-speed correction rad/s, torque
+      correction N m); NaN where not refined (on-line, an unfitted or misfire event).
     """
 
     crank_angle_deg: Float[Array, " samples"]
@@ -55,6 +63,8 @@ class Observation(eqx.Module):
     ext_torque: Float[Array, " n"]
     speed_correction: Float[Array, " n"]
     interval_end_deg: Float[Array, " n"]
+    pressure_online: Float[Array, "cycles cyl samples"]
+    cycle_parameters: Float[Array, "cycles cyl 6"]
 
 
 def calibration_wiebe(res):
@@ -91,6 +101,22 @@ def _to_grid(trace, model, n_cycles, n_samples):
         out_axes=1,
     )(qc, p)
     return grid, pc, omega
+
+
+def _smoothed_speed(observer, trace, meas, model, n_cycles, n_samples):
+    """Offline speed [C, S] (rad/s): the on-line trajectory plus its interval innovations (the
+    measured minus the predicted tooth-mean speed, which the model did not explain, e.g. the
+    torsional response of a rigid model) interpolated between interval midpoints, weighted as a
+    Wiener filter: k = 1 - noise^2 / mean(e^2), noise the per-tooth speed noise (the boundary
+    layer is 3x it)."""
+    e = trace.innovation
+    noise = observer.gains.boundary_layer / 3.0
+    k = jnp.clip(1.0 - noise**2 / jnp.maximum(jnp.mean(e**2), 1e-30), 0.0, 1.0)
+    mid = trace.theta_deg[:, -1] - 0.5 * meas.dtheta_deg
+    th = trace.theta_deg.reshape(-1)
+    om = trace.omega.reshape(-1) + k * jnp.interp(th, mid, e)
+    smoothed = eqx.tree_at(lambda t: t.omega, trace, om.reshape(trace.omega.shape))
+    return _to_grid(smoothed, model, n_cycles, n_samples)[2]
 
 
 def indicated_efficiency(model, omega):
@@ -149,6 +175,7 @@ def observe_intervals(
     n_cycles: int,
     n_samples: int = 720,
     pressure0=None,
+    refine_window: int = 0,
 ) -> Observation:
     """Jit/vmap stage: run `observer` over `meas` from cylinder-1 angle `theta0_deg` and map to
     the grid of `n_cycles` x `n_samples` (one operating point; vmap for a batch)."""
@@ -165,6 +192,17 @@ def observe_intervals(
     valid = jnp.all(jnp.isfinite(p) | ~closed, axis=-1)
     efrac = event_energy_fraction(model, trace, frac, n_cycles, trace_speed=observer.gains.speed)
     misfire, abnormal, _ = adaptive_classify(jnp.where(valid, efrac, jnp.nan))
+    p_online = p
+    params = jnp.full(p.shape[:2] + (6,), jnp.nan, p.dtype)
+    if refine_window:
+        from ._observer_refine import refine_record
+
+        p, params, fitted = refine_record(
+            observer, meas, trace, grid, p, n_cycles, n_window=refine_window,
+            skip=misfire & valid,
+        )
+        params = jnp.where(fitted[..., None], params, jnp.nan)
+        omega = _smoothed_speed(observer, trace, meas, model, n_cycles, n_samples)
     return Observation(
         crank_angle_deg=grid,
         pressure=p,
@@ -179,13 +217,16 @@ def observe_intervals(
         ext_torque=trace.ext_torque,
         speed_correction=trace.speed_correction,
         interval_end_deg=trace.theta_deg[:, -1],
+        pressure_online=p_online,
+        cycle_parameters=params,
     )
 
 
 @eqx.filter_jit
-def _run_batch(observers, meas, theta0, n_cycles, n_samples, pressure0):
+def _run_batch(observers, meas, theta0, n_cycles, n_samples, pressure0, refine_window=0):
     fn = lambda o, m, t, p0: observe_intervals(
-        o, m, t, n_cycles=n_cycles, n_samples=n_samples, pressure0=p0
+        o, m, t, n_cycles=n_cycles, n_samples=n_samples, pressure0=p0,
+        refine_window=refine_window,
     )
     return jax.vmap(fn)(observers, meas, theta0, pressure0)
 
@@ -236,6 +277,8 @@ def observe_batch(
     pressure0=None,
     mode="boundary",
     model_kwargs=None,
+    offline=False,
+    tail_deg=40.0,
     **gain_kwargs,
 ) -> Observation:
     """Observe a batch of operating points: one record of edge times per point.
@@ -251,6 +294,10 @@ def observe_batch(
     - `n_cycles`, `n_samples`: the output grid (the dataset's cycles and samples per cycle).
     - `pitch_error_deg`: learned tooth errors [n_teeth] or [n_ops, n_teeth] (deg), or None.
     - `pressure0`: initial pressures [n_ops, n_cyl] (Pa) at the first edge; default open loop.
+    - `offline`: a recorded run (False: the on-line observer only): refine each cycle's
+      pressure with its heat-release law fitted to the speed over the cycle (the speed after
+      the event included; `estimators.refine_record`), the window running from 10 deg before
+      IVC to `tail_deg` after EVO.
     - `mode` and the rest: passed to `design_gains` (per point, from its speed).
 
     **Returns:** an [`estimators.Observation`][] with a leading [n_ops] axis.
@@ -338,5 +385,10 @@ def observe_batch(
         p0 = jnp.full((n_ops, n_cyl), jnp.nan)
     else:
         p0 = jnp.broadcast_to(jnp.asarray(pressure0, dtype=jnp.result_type(float)), (n_ops, n_cyl))
-    out = _run_batch(observers, meas, theta0, n_cycles, n_samples, p0)
+    refine_window = 0
+    if offline:
+        pitch = float(np.median(np.asarray(meas.dtheta_deg)))
+        span = spec.valves.exhaust_open_deg - (spec.valves.intake_close_deg - 720.0)
+        refine_window = int(round((float(span) + 10.0 + tail_deg) / pitch))
+    out = _run_batch(observers, meas, theta0, n_cycles, n_samples, p0, refine_window)
     return jax.tree.map(lambda x: x[0], out) if single else out

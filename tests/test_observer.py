@@ -72,6 +72,31 @@ def test_tracks_speed_and_pressure(case):
     assert np.sqrt(np.nanmean(err**2)) < 0.05 * ripple
 
 
+def test_offline_refinement_beats_the_online_observer(case):
+    spec, res, tt, wiebe, obs = case
+    off = estimators.observe_batch(
+        spec, tt, speed_rpm=SPEEDS, intake_pressure_bar=PIN, wiebe=wiebe, n_cycles=N_CYCLES,
+        offline=True,
+    )
+    np.testing.assert_allclose(
+        np.asarray(off.pressure_online), np.asarray(obs.pressure), rtol=1e-9, equal_nan=True
+    )
+    grid = np.asarray(obs.crank_angle_deg[0])
+    w = _window(grid)
+    p = np.asarray(res.pressure)
+    worst = lambda q: (np.abs(np.asarray(q) - p) / p)[:, 1:3, 0][..., w].max(-1)
+    on, ref = worst(obs.pressure), worst(off.pressure)
+    assert np.all(ref < 0.06) and ref.mean() < 0.7 * on.mean(), (on, ref)
+    pmax = p.max(-1)[:, 1:3, 0]
+    pmax_err = np.abs(np.nanmax(np.asarray(off.pressure), -1)[:, 1:3, 0] - pmax) / pmax
+    assert np.all(pmax_err < 0.05), pmax_err
+    # The misfire (cycle 3) keeps the on-line estimate and has no fitted law.
+    par = np.asarray(off.cycle_parameters)
+    assert np.all(np.isnan(par[:, 3])) and np.all(np.isfinite(par[:, 1:3]))
+    np.testing.assert_array_equal(np.asarray(off.pressure)[:, 3], np.asarray(obs.pressure)[:, 3])
+    np.testing.assert_array_equal(np.asarray(off.misfire), np.asarray(obs.misfire))
+
+
 @pytest.mark.parametrize("factor", [0.7, 1.3])
 def test_converges_from_initial_pressure_error(case, factor):
     spec, res, tt, wiebe, _ = case
