@@ -11,9 +11,21 @@ import pytest
 
 import fit
 import jaxengine as je
-from fit._crank_model import flatten_own_axis
+from fit._crank_model import (
+    StageTerms,
+    flatten_own_axis,
+    predictor_pressure,
+    stage_pressure,
+    stage_terms,
+)
 from fit._cylinder_model import ClosedCycle, angle_tables, pressure_trace
-from fit._identify_crank import _Problem, _window_mean, crank_cases, crank_values
+from fit._identify_crank import (
+    _Problem,
+    _window_mean,
+    crank_cases,
+    crank_values,
+)
+from fit._throw_twist import throw_twist
 
 
 @pytest.fixture(scope="module")
@@ -70,6 +82,24 @@ def test_window_mean_averages_consecutive_runs():
         _window_mean(p, [m], None, 5)
 
 
+def test_stage_pressure_untwisted_is_the_predictor(one_cyl):
+    """With no twist the in-step stage pressure is the record's Euler predictor (p V)_E / V."""
+    spec, op, res = one_cyl
+    step = 0.5
+    flat = flatten_own_axis(np.asarray(res.pressure), spec.geometry.firing_angles_deg, step)
+    st = StageTerms(**{k: jnp.asarray(v) for k, v in stage_terms(spec, flat, step,
+                                                                 closed_only=True).items()})
+    zero = jnp.zeros_like(st.volume0)
+    p = stage_pressure(spec, st, jnp.asarray(flat[:-1]), jnp.asarray(flat[1:]), zero, zero,
+                       zero, step * math.pi / 180)
+    np.testing.assert_allclose(np.asarray(p), predictor_pressure(spec, flat, step), rtol=1e-12)
+    # the first stage's twist moves it: the volume is the throw's (V + dV/dtheta twist)
+    tw = jnp.full_like(zero, 1e-3)
+    p2 = stage_pressure(spec, st, jnp.asarray(flat[:-1]), jnp.asarray(flat[1:]), zero, zero, tw,
+                        step * math.pi / 180)
+    assert np.abs(np.asarray(p2 - p)).max() > 100.0
+
+
 def test_crank_predictor_pressure_matches_simulator_better(one_cyl):
     """The simulator's second stage sees the Euler-predicted gas state: feeding the crank model
     that predicted pressure (from the recorded trace) brings it much closer to the simulator
@@ -99,7 +129,8 @@ def test_crank_block_jacobian_matches_plain(one_cyl):
                     init["masses"])
     n = spec.crank.n_masses
     y = {"z": jnp.array([0.05, -0.03, 0.02, 0.1]), "twist": jnp.ones((1, n)),
-         "domega": 0.1 * jnp.ones((1, n)), "load": jnp.asarray(init["load"])}
+         "domega": 0.1 * jnp.ones((1, n)), "load": jnp.asarray(init["load"]),
+         "friction": 0.3 * jnp.ones_like(jnp.asarray(init["load"]))}
     args = (cases, jnp.asarray(init["omega"]))
     t = jax.tree_util.tree_map(lambda a: jnp.linspace(-1.0, 1.0, a.size).reshape(a.shape), y)
     _, block = jax.jvp(lambda q: prob.residual(q, args), (y,), (t,))
@@ -179,8 +210,9 @@ def test_pressure_model_gradient_and_recovery(one_cyl):
 def test_identify_wiebe_recovers_start_duration(one_cyl):
     """With the throw's torsional twist given, the model is the simulator's closed cycle (burned
     fraction by the hazard, flywheel speed, set piston speed, throw speed): start and duration
-    come back within 0.02 deg, residual < 50 Pa; as on a bench (throw taken rigid with the
-    flywheel axis) the twist biases them by ~0.3 deg."""
+    come back within 0.02 deg, residual < 50 Pa; with the throw taken rigid with the flywheel
+    axis the twist biases them by ~0.3 deg; the default estimate of the twist from the record
+    (pressure and flywheel speed through the crank train) recovers them as the true twist."""
     spec, op, res = one_cyl
     twist = res.mass_twist[:, 0][:, None]  # one cylinder: own axis = cylinder 1's axis
     wf = fit.identify_wiebe(spec, res, ops=op, substeps=1, twist_rad=twist)
@@ -192,9 +224,20 @@ def test_identify_wiebe_recovers_start_duration(one_cyl):
     for x in (10, 50, 90):
         np.testing.assert_allclose(getattr(wf, f"mfb{x}_deg")[0], getattr(res, f"mfb{x}_deg"),
                                    atol=0.01)
-    rigid = fit.identify_wiebe(spec, res, ops=op, substeps=1)
+    rigid = fit.identify_wiebe(spec, res, ops=op, substeps=1, twist_rad=None)
     np.testing.assert_allclose(rigid.wiebe.start_deg[0], res.wiebe.start_deg, atol=0.4)
     np.testing.assert_allclose(rigid.mfb50_deg[0], res.mfb50_deg, atol=0.1)
+    assert float(np.abs(rigid.wiebe.start_deg[0] - res.wiebe.start_deg).max()) > 0.1
+    # the default: the twist estimated from the record (pressure driving the crank train with
+    # the measured flywheel motion imposed) takes the rigid-throw bias away
+    est = fit.identify_wiebe(spec, res, ops=op, substeps=1)
+    assert est.twist == "crank" and rigid.twist == "rigid"
+    np.testing.assert_allclose(est.wiebe.start_deg[0], res.wiebe.start_deg, atol=0.02)
+    np.testing.assert_allclose(est.wiebe.duration_deg[0], res.wiebe.duration_deg, atol=0.02)
+    assert float(est.rms_pa.max()) < 50.0
+    tw = throw_twist(spec, res, res.crank_angle_deg)[0, :, 0]
+    win = (res.crank_angle_deg > -70.0) & (res.crank_angle_deg < 130.0)
+    assert float(np.abs(tw - twist[:, 0])[:, win].max()) < 0.05 * float(np.abs(twist).max())
 
 
 def test_missing_signals_are_named():
