@@ -33,7 +33,8 @@ def enthalpy_components(gas, temperature):
 
 def gas_constant(gas, burned_fraction):
     """Mixture gas constant R (J/(kg K))."""
-    return gas.gas_constant_fresh + burned_fraction * (gas.gas_constant_burned - gas.gas_constant_fresh)
+    r_f, r_b = gas.gas_constant_fresh, gas.gas_constant_burned
+    return r_f + burned_fraction * (r_b - r_f)
 
 
 def enthalpy(gas, temperature, burned_fraction):
@@ -43,8 +44,9 @@ def enthalpy(gas, temperature, burned_fraction):
 
 
 def internal_energy(gas, temperature, burned_fraction):
-    """Mixture sensible internal energy u = h - R T (J/kg), so that u + p v is the flow enthalpy h."""
-    return enthalpy(gas, temperature, burned_fraction) - gas_constant(gas, burned_fraction) * temperature
+    """Mixture sensible internal energy u = h - R T (J/kg): u + p v is the flow enthalpy h."""
+    r = gas_constant(gas, burned_fraction)
+    return enthalpy(gas, temperature, burned_fraction) - r * temperature
 
 
 def cv(gas, temperature, burned_fraction):
