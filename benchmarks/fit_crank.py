@@ -5,12 +5,17 @@ Data: `je.simulate` of the true dmb-i4 at several operating points (step and out
 (encoder) speeds as outputs. The fit starts from the true values times exp(N(0, 0.3)) (the
 truth is hidden from the fit). Cases: noise-free (2 points x 2 cycles), with sensor noise
 (speed 0.02 rad/s, pressure 2 kPa white) on a bench-like record (4 points, speed x load, 25
-cycles each, ensemble-averaged into 2-cycle records by `identify_crank(average_cycles=2)`),
+cycles each, ensemble-averaged into 2-cycle records by `identify_crank(average_cycles=2)`: the
+mean of the 24 sliding 2-cycle runs), the report's Cramer-Rao bound beside each error,
 the optax variant (noise-free), and data from a finer 10-mass crank fitted with the 6-mass
 model (the noisy protocol). float64. Writes benchmarks/results/fit_crank.json (cases named on
 the command line are rerun, the others kept).
 
-    python benchmarks/fit_crank.py [--quick] [noise_free_lm noisy_lm noise_free_optax ten_mass]
+    python benchmarks/fit_crank.py [--quick] [noise_free_lm noisy_lm noise_free_optax ten_mass
+                                              noisy_speed_only]
+
+`noisy_speed_only` (a diagnostic, not in the default set) refits the noisy bench record with the
+pressures left exact: what the pressure noise costs.
 """
 
 import json
@@ -101,7 +106,15 @@ def evaluate(report, truth_spec, six_mass_truth=True):
             "combination_err": comb.tolist(),
             "max_identifiable_combination_err": float(comb[ident].max()),
             "n_identifiable": int(ident.sum()),
+            # Cramer-Rao: std of each combination from J^T J at the weighted noise level
+            # (white speed noise), and scaled by the final residual (the noise as estimated)
+            "crb_std": report.crb_std.tolist(),
+            "crb_std_residual_scaled": (report.crb_std * report.final_residual).tolist(),
+            "combination_err_over_crb": (comb / (report.crb_std * max(report.final_residual,
+                                                                      1.0))).tolist(),
         })
+        over = comb[ident] / (report.crb_std[ident] * max(report.final_residual, 1.0))
+        out["max_identifiable_err_over_crb"] = float(over.max())
     return out
 
 
@@ -146,7 +159,8 @@ def main():
                     "noisy_protocol": {"ops_rpm": np.asarray(bench_ops.speed_rpm).tolist(),
                                        "intake_bar": np.asarray(
                                            bench_ops.intake_pressure_bar).tolist(),
-                                       "n_cycles": bench_cycles, "average_cycles": 2}})
+                                       "n_cycles": bench_cycles, "average_cycles": 2,
+                                       "averaging": "mean of the 24 sliding 2-cycle runs"}})
     start = perturbed(spec, 1)
     noise = {"noise_rad_s": 0.02, "average_cycles": 2}
     if "noise_free_lm" in cases or "noise_free_optax" in cases:
@@ -161,6 +175,12 @@ def main():
         results["noisy_lm"] = run_case("noisy bench record, LM", start, noisy, bench_ops, spec,
                                        save="benchmarks/results/fit_crank_fitted.toml",
                                        max_steps=300, **noise)
+        _dump(results)
+    if "noisy_speed_only" in cases:  # diagnostic: the same record and speed noise, exact pressures
+        clean_b = simulate(spec, bench_ops, bench_cycles, 5)
+        results["noisy_speed_only_lm"] = run_case(
+            "bench record, speed noise only, LM", start, add_noise(clean_b, 2, pressure_std=0.0),
+            bench_ops, spec, max_steps=300, **noise)
         _dump(results)
     if "noise_free_optax" in cases and not QUICK:
         results["noise_free_optax"] = run_case("noise-free, optax (L-BFGS)", start, clean, ops,

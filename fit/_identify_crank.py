@@ -275,12 +275,12 @@ class _Problem(eqx.Module):
     def residual(self, y, args):
         """The weighted residual, with a forward-mode derivative that uses the block structure:
         operating point o depends on the crank parameters and on its own nuisance only, so its
-        Jacobian takes 3 N_L - 2 + 2 N_L + n_cycles tangents, not all the unknowns' (the
-        optimistix LM linearises once per step and then only multiplies)."""
+        Jacobian takes 3 N_L - 2 + 2 N_L + 2 n_cycles tangents (load and friction per cycle), not
+        all the unknowns' (the optimistix LM linearises once per step and then only multiplies)."""
         return _residual_block(self, y, args)
 
     def block_jacobian(self, y, args):
-        """(dr/dz [n_ops, rows, P], dr/d(own nuisance) [n_ops, rows, 2 N_L + n_cycles])."""
+        """(dr/dz [n_ops, rows, P], dr/d(own nuisance) [n_ops, rows, 2 N_L + (2) n_cycles])."""
         cases, omega_start = args
 
         def one(case, twist, domega, om, load, friction):
@@ -386,17 +386,9 @@ def identify_crank(spec, data, *, method="lm", signals=("sensor", "encoder"), no
         # residual than Adam in the same 800 steps (benchmarks/fit_crank.py)
         opt = optax.lbfgs() if optimizer is None else optimizer
         plain = _Scaled(problem, y0, scale, plain=True)
-        # Preconditioning: descend in w with u = V diag(1/s) w, the SVD of the scaled Jacobian
-        # at the start (J = U S V^T), so the Gauss-Newton Hessian there is the identity: the
-        # singular values span ~1e4 and would otherwise set L-BFGS's pace.
-        _, s_j, vt_j = jnp.linalg.svd(jac0 * flat_scale[None], full_matrices=False)
-        to_u = vt_j.T / jnp.maximum(s_j, 1e-8 * s_j[0])[None]
-        _, unravel_u = ravel_pytree(u0)
-        w, train_report = train(jnp.zeros(to_u.shape[1]),
-                                lambda q, _: jnp.sum(plain(unravel_u(to_u @ q), args) ** 2),
+        u, train_report = train(u0, lambda q, _: jnp.sum(plain(q, args) ** 2),
                                 {"dummy": jnp.zeros((1,))}, optimizer=opt, steps=steps,
                                 progress=progress, description="crank fit (optax)")
-        u = unravel_u(to_u @ w)
         iterations = train_report.steps
         losses = train_report.train_loss
         tail = losses[-max(len(losses) // 10, 2):]
