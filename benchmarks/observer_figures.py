@@ -1,8 +1,8 @@
 """The paper's figures in kind (paper 000, figs. of section 3-4), from the observer on si-1cyl.
 
 1. true vs estimated crank speed at high and at low load;
-2. true vs estimated cylinder pressure at high and at low load;
-3. the relative pressure error over the cycle (the window W shaded);
+2. true vs estimated cylinder pressure at high and at low load (on line and refined offline);
+3. the relative pressure error over the cycle (the window W shaded), on line and offline;
 4. the estimated heat release of a normal and of a misfiring cycle (and the true heat), with
    each event's energy balance (the misfire score) in the title.
 Operating points 3600 rpm (the paper's high-load speed) at 0.95 bar and 0.4 bar intake; cycle 4
@@ -47,6 +47,7 @@ def main():
         intake_pressure_bar=pi,
         wiebe=estimators.calibration_wiebe(res),
         n_cycles=n,
+        offline=True,
     )
     grid = np.asarray(obs.crank_angle_deg)[0]
     labels = ("high load (0.95 bar)", "low load (0.4 bar)")
@@ -54,7 +55,7 @@ def main():
     fig, ax = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for i in range(2):
         ax[i].plot(grid, np.asarray(res.omega[i, k]) * 30 / np.pi, label="true")
-        ax[i].plot(grid, np.asarray(obs.omega[i, k]) * 30 / np.pi, "--", label="estimated")
+        ax[i].plot(grid, np.asarray(obs.omega[i, k]) * 30 / np.pi, "--", label="offline")
         ax[i].set_ylabel("speed (rpm)")
         ax[i].set_title(labels[i])
         ax[i].legend()
@@ -64,7 +65,8 @@ def main():
     fig, ax = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for i in range(2):
         ax[i].plot(grid, np.asarray(res.pressure[i, k, 0]) / 1e5, label="true")
-        ax[i].plot(grid, np.asarray(obs.pressure[i, k, 0]) / 1e5, "--", label="estimated")
+        ax[i].plot(grid, np.asarray(obs.pressure_online[i, k, 0]) / 1e5, ":", label="on line")
+        ax[i].plot(grid, np.asarray(obs.pressure[i, k, 0]) / 1e5, "--", label="offline")
         ax[i].set_ylabel("pressure (bar)")
         ax[i].set_title(labels[i])
         ax[i].set_xlim(-180, 180)
@@ -77,7 +79,11 @@ def main():
         e = (
             np.asarray(obs.pressure[i, 1:4, 0]) - np.asarray(res.pressure[i, 1:4, 0])
         ) / np.asarray(res.pressure[i, 1:4, 0])
-        ax.plot(grid, 100 * e.T, color=f"C{i}", lw=0.8, label=[labels[i], None, None])
+        ax.plot(grid, 100 * e.T, color=f"C{i}", lw=0.8, label=[labels[i] + " offline", None, None])
+        e_on = (
+            np.asarray(obs.pressure_online[i, 1:4, 0]) - np.asarray(res.pressure[i, 1:4, 0])
+        ) / np.asarray(res.pressure[i, 1:4, 0])
+        ax.plot(grid, 100 * e_on.T, ":", color=f"C{i}", lw=0.8, label=["on line", None, None])
     for a, b in ((-130, -20), (20, 130)):
         ax.axvspan(a, b, color="0.9", zorder=0)
     ax.set_xlim(-180, 180)
