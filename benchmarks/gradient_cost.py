@@ -2,8 +2,8 @@
 
 A 100-cycle batch (10 dmb-i4 operating points x 10 recorded cycles, float32): d(sum IMEP)/d(spec)
 w.r.t. every spec array, against the forward pass, compile apart; XLA's temp-buffer sizes from
-the compiled executables; also the gradient with `LinearlyImplicitTrapezoid(remat_cycles=False)`
-(every cycle's states kept, no recomputation sweep). Writes benchmarks/results/gradient_cost.json.
+the compiled executables; forward and gradient runs alternate (4 rounds, medians) so that a
+shared machine's load drift hits both. Writes benchmarks/results/gradient_cost.json.
 
 Where the time goes: the compiled step loops (one loop iteration = one output interval of
 `output_step_deg / step_deg` solver steps) are read from the optimised HLO: XLA kernels
@@ -105,29 +105,18 @@ def measure() -> dict:
                             intake_pressure_bar=jnp.linspace(0.5, 1.0, n_ops))
     keys = jax.random.split(jax.random.key(1), n_ops)
 
-    def make_loss(solver):
-        def loss(s):
-            res = jax.vmap(lambda o, k: je.simulate(s, o, n_cycles=10, key=k, solver=solver))(
-                ops, keys)
-            return jnp.sum(res.imep_pa) / 1e5
-        return loss
-
-    loss = make_loss(je.LinearlyImplicitTrapezoid())
-    # the option that keeps every cycle's states instead of recomputing each cycle
-    loss_keep = make_loss(je.LinearlyImplicitTrapezoid(remat_cycles=False))
+    def loss(s):
+        res = jax.vmap(lambda o, k: je.simulate(s, o, n_cycles=10, key=k))(ops, keys)
+        return jnp.sum(res.imep_pa) / 1e5
 
     out = {"jax": jax.__version__, "diffrax": diffrax.__version__, "device": str(jax.devices()[0]),
            "cycles": n_ops * 10, "load_average_start": os.getloadavg()[0]}
-    for name, fn in (("forward", jax.jit(loss)), ("gradient", jax.jit(jax.grad(loss))),
-                     ("gradient_keep_cycles", jax.jit(jax.grad(loss_keep)))):
+    compiled_fns = {}
+    for name, fn in (("forward", jax.jit(loss)), ("gradient", jax.jit(jax.grad(loss)))):
         t0 = time.perf_counter()
-        compiled = fn.lower(spec).compile()
+        compiled = compiled_fns[name] = fn.lower(spec).compile()
         out[name + "_compile_s"] = time.perf_counter() - t0
         jax.block_until_ready(compiled(spec))
-        t0 = time.perf_counter()
-        for _ in range(3):
-            jax.block_until_ready(compiled(spec))
-        out[name + "_s"] = (time.perf_counter() - t0) / 3
         out[name + "_kernels_per_loop_iteration"], top = loop_profile(compiled, 720)
         if name == "gradient":
             out["gradient_backward_kernels_by_function"] = top
@@ -136,8 +125,18 @@ def measure() -> dict:
             out[name + "_temp_mb"] = ma.temp_size_in_bytes / 2**20
         except Exception as err:  # backend-dependent
             out[name + "_temp_mb"] = f"unavailable: {err}"
+    # Forward and gradient runs alternate, so that both see the same load on a shared machine.
+    times = {name: [] for name in compiled_fns}
+    for _ in range(4):
+        for name, compiled in compiled_fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(compiled(spec))
+            times[name].append(time.perf_counter() - t0)
+    for name, t in times.items():
+        out[name + "_s"] = sorted(t)[len(t) // 2]  # median of 4 (upper middle)
+        out[name + "_runs_s"] = t
+    out["ratio_per_round"] = [g / f for g, f in zip(times["gradient"], times["forward"])]
     out["ratio"] = out["gradient_s"] / out["forward_s"]
-    out["ratio_keep_cycles"] = out["gradient_keep_cycles_s"] / out["forward_s"]
     out["load_average_end"] = os.getloadavg()[0]
     out["target_ratio_max"] = 5.0
     return out

@@ -395,8 +395,7 @@ def _simulate(spec, op, key, wiebe_override, misfire_pattern, schedule, solver, 
               None if misfire_pattern is None else jnp.ones((static.warmup_cycles, n_cyl)), None)
     # Reverse mode keeps one cycle's states at a time: each cycle is recomputed on the way
     # back (jax.checkpoint), so memory grows with the cycle count, not the step count.
-    if getattr(solver, "remat_cycles", True):
-        cycle = jax.checkpoint(cycle)
+    cycle = jax.checkpoint(cycle)
     carry, _ = jax.lax.scan(lambda c, x: (cycle(c, x)[0], None), carry, x_warm)
     pattern_rec = None
     if misfire_pattern is not None:

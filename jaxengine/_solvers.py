@@ -31,11 +31,6 @@ class AbstractEngineSolver(eqx.Module):
 class LinearlyImplicitTrapezoid(AbstractEngineSolver):
     """Fast fixed-step default (see the module docstring); the step is `simulate(step_deg=)`.
 
-    `remat_cycles` (reverse mode only): True (default) recomputes each cycle from its start
-    state on the way back, so memory holds one cycle per operating point; False keeps every
-    output sample's state of every cycle instead (no recomputation sweep; memory grows with
-    cycles x samples: about 0.25 MB per cycle and operating point at the default steps, float32).
-
     !!! example
         ```python
         import jax, jaxengine as je
@@ -43,8 +38,6 @@ class LinearlyImplicitTrapezoid(AbstractEngineSolver):
                           key=jax.random.key(0), solver=je.LinearlyImplicitTrapezoid())
         ```
     """
-
-    remat_cycles: bool = eqx.field(static=True, default=True)
 
     def step(self, spec, flags, cond, cyc, ang0, ang1, y, h):
         """One step of size h (rad) from the grid point of ang0 to that of ang1."""

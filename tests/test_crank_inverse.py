@@ -4,7 +4,6 @@ against a dense solve (float64, no simulation: a few seconds)."""
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 import jaxengine as je
 from jaxengine._crank import (
@@ -81,27 +80,3 @@ def test_chain_helpers_match_their_definitions():
         w = v[:, :n_c] + 1.0
         np.testing.assert_allclose(throws_to_masses(spec, w), w @ throw.T)
 
-
-@pytest.mark.slow
-def test_gradient_keeping_cycle_states_equals_the_recomputed_one():
-    """`remat_cycles=False` changes only what reverse mode stores, not the gradient (two
-    reverse-mode compiles: slow)."""
-    import equinox as eqx
-
-    spec = je.presets.get("si-1cyl")
-    op = je.OperatingPoint(speed_rpm=2000.0, intake_pressure_bar=0.8)
-
-    def grad(remat):
-        def loss(x):
-            s = eqx.tree_at(lambda s: (s.combustion.wiebe_m, s.crank.stiffness), spec,
-                            (x[0], spec.crank.stiffness * x[1]))
-            res = je.simulate(s, op, n_cycles=1, warmup_cycles=1, step_deg=2.0,
-                              output_step_deg=2.0, key=jax.random.key(0),
-                              solver=je.LinearlyImplicitTrapezoid(remat_cycles=remat))
-            return res.imep_pa[0, 0] / 1e5 + jnp.std(res.omega)
-
-        return jax.jit(jax.grad(loss))(jnp.asarray([float(spec.combustion.wiebe_m), 1.0]))
-
-    g_remat, g_keep = grad(True), grad(False)
-    assert np.all(np.abs(np.asarray(g_remat)) > 0)
-    np.testing.assert_allclose(g_keep, g_remat, rtol=1e-10)
