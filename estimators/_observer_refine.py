@@ -33,7 +33,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ._smo import _heun
+from ._smo import model_substep
 
 
 COMPRESSION_DEG = (-120.0, -50.0)
@@ -76,26 +76,13 @@ def window_pass(model, delta, cyl, omega0, ext, theta0_deg, dtheta_deg, n_sub, p
     `theta0_deg` with speed `omega0`, pressures `p0` [n_cyl], torque `ext`: predicted interval
     mean speeds [n_w] (rad/s), substep angles [n_w, n_sub], speeds and pressures [.., n_cyl]."""
     m = _perturbed(model, delta, cyl)
-    ivc = m.intake_close_deg
-    p_ivc = jnp.broadcast_to(m.ivc_pressure_ratio * m.intake_pressure, (m.n_cylinders,))
     xb0 = jnp.zeros_like(p0)
 
     def tooth(carry, dth):
-        h = dth / n_sub
-
-        def sub(c, _):
-            theta, omega, p, xb, t = c
-            omega, p, xb, dt = _heun(m, theta, omega, p, xb, ext, h)
-            before, after = m.own_angle(theta), m.own_angle(theta + h)
-            at_ivc = (before < ivc) & (after >= ivc) & (after - before > 0)
-            p = jnp.where(at_ivc, p_ivc, p)
-            xb = jnp.where(at_ivc, 0.0, xb)
-            theta = theta + h
-            return (theta, omega, p, xb, t + dt), (theta, omega, p)
-
         theta, omega, p, xb = carry
         (theta, omega, p, xb, t), outs = jax.lax.scan(
-            sub, (theta, omega, p, xb, jnp.zeros_like(omega)), None, length=n_sub
+            model_substep(m, ext, dth / n_sub), (theta, omega, p, xb, jnp.zeros_like(omega)),
+            None, length=n_sub
         )
         return (theta, omega, p, xb), (jnp.deg2rad(dth) / t, *outs)
 

@@ -76,6 +76,26 @@ def _heun(model, theta, omega, p, xb, ext, h_deg):
     )
 
 
+def model_substep(m, ext_torque, h):
+    """The open-loop observer model's substep of h deg as a `lax.scan` body over
+    (theta deg, omega rad/s, p Pa [n_cyl], x_b [n_cyl], elapsed s) -> (theta, omega, p)."""
+    ivc = m.intake_close_deg
+    p_ivc = m.ivc_pressure_ratio * m.intake_pressure
+
+    def substep(carry, _):
+        theta, omega, p, xb, t = carry
+        omega, p, xb, dt = _heun(m, theta, omega, p, xb, ext_torque, h)
+        # At IVC the trapped pressure is the manifold pressure times the calibrated ratio.
+        before, after = m.own_angle(theta), m.own_angle(theta + h)
+        at_ivc = (before < ivc) & (after >= ivc) & (after - before > 0)
+        p = jnp.where(at_ivc, p_ivc, p)
+        xb = jnp.where(at_ivc, 0.0, xb)
+        theta = theta + h
+        return (theta, omega, p, xb, t + dt), (theta, omega, p)
+
+    return substep
+
+
 class SlidingModeObserver(eqx.Module):
     """Luenberger sliding-mode observer of crank speed and cylinder pressures.
 
@@ -129,23 +149,9 @@ class SlidingModeObserver(eqx.Module):
         m, g = self.model, self.gains
         h = meas.dtheta_deg / self.n_sub
         theta, omega, p, xb = state.theta_deg, state.omega, state.pressure, state.burned
-        ivc = m.intake_close_deg
-        p_ivc = m.ivc_pressure_ratio * m.intake_pressure
-
-        def substep(carry, _):
-            theta, omega, p, xb, t_hat = carry
-            omega, p, xb, dt = _heun(m, theta, omega, p, xb, state.ext_torque, h)
-            # At IVC the trapped pressure is the manifold pressure times the calibrated ratio.
-            before, after = m.own_angle(theta), m.own_angle(theta + h)
-            at_ivc = (before < ivc) & (after >= ivc) & (after - before > 0)
-            p = jnp.where(at_ivc, p_ivc, p)
-            xb = jnp.where(at_ivc, 0.0, xb)
-            theta = theta + h
-            return (theta, omega, p, xb, t_hat + dt), (theta, omega, p)
-
         carry = (theta, omega, p, xb, jnp.zeros_like(omega))
         (theta, omega, p, xb, t_hat), (thetas, omegas, ps) = jax.lax.scan(
-            substep, carry, None, length=self.n_sub
+            model_substep(m, state.ext_torque, h), carry, None, length=self.n_sub
         )
         dth = jnp.deg2rad(meas.dtheta_deg)
         period = jnp.where(meas.valid, meas.period_s, t_hat)

@@ -124,6 +124,21 @@ def simulate_crank(crank, spec, case, twist0, omega0, load):
     return jnp.concatenate([omega0[None], omegas], 0)
 
 
+def _own_axis_volume(spec, n, step_deg):
+    """Of n flat samples (sample 0 at -360 deg of cylinder 1's axis): each cylinder's own angle
+    (deg) [n, n_cyl], its nominal volume (m^3) and whether both valves are shut there."""
+    g = spec.geometry
+    v = spec.valves
+    theta = -360.0 + step_deg * np.arange(n)
+    rel = theta[:, None] - np.asarray(g.firing_angles_deg)[None, :]
+    own = rel - 720.0 * np.floor((rel + 180.0) / 720.0)
+    vol = np.asarray(kinematics.volume(jnp.asarray(own), bore=g.bore, stroke=g.stroke,
+                                       conrod=g.conrod, compression_ratio=g.compression_ratio,
+                                       pin_offset=g.pin_offset))
+    closed = (own >= float(v.intake_close_deg) - 720.0) & (own < float(v.exhaust_open_deg))
+    return own, vol, closed
+
+
 def predictor_pressure(spec, flat, step_deg):
     """Stage-2 pressure of every step [n, n_cyl] for the fit's W-method (flat samples as from
     `flatten_own_axis`, sample 0 at -360 deg of cylinder 1's axis).
@@ -136,17 +151,9 @@ def predictor_pressure(spec, flat, step_deg):
     the recorded p V (nominal volume). Where a valve is open (flows damped in the simulator)
     and at the record's ends, the next recorded sample is used.
     """
-    g = spec.geometry
-    v = spec.valves
     flat = np.asarray(flat, float)
     n = flat.shape[0]
-    theta = -360.0 + step_deg * np.arange(n)
-    rel = theta[:, None] - np.asarray(g.firing_angles_deg)[None, :]
-    own = rel - 720.0 * np.floor((rel + 180.0) / 720.0)
-    vol = np.asarray(kinematics.volume(jnp.asarray(own), bore=g.bore, stroke=g.stroke,
-                                       conrod=g.conrod, compression_ratio=g.compression_ratio,
-                                       pin_offset=g.pin_offset))
-    closed = (own >= float(v.intake_close_deg) - 720.0) & (own < float(v.exhaust_open_deg))
+    _, vol, closed = _own_axis_volume(spec, n, step_deg)
     z = flat * vol
     out = flat[1:].copy()  # out[j]: stage-2 pressure of the step j -> j + 1
     j = np.arange(2, n - 2)
@@ -173,19 +180,12 @@ def stage_terms(spec, flat, step_deg, closed_only=True):
     """`StageTerms` fields (numpy) of every step j -> j + 1 of a flat record (as
     `predictor_pressure`); derivatives are fourth-order central differences of the record."""
     g = spec.geometry
-    v = spec.valves
     flat = np.asarray(flat, float)
     n = flat.shape[0]
-    theta = -360.0 + step_deg * np.arange(n)
-    rel = theta[:, None] - np.asarray(g.firing_angles_deg)[None, :]
-    own = rel - 720.0 * np.floor((rel + 180.0) / 720.0)
-    vol = np.asarray(kinematics.volume(jnp.asarray(own), bore=g.bore, stroke=g.stroke,
-                                       conrod=g.conrod, compression_ratio=g.compression_ratio,
-                                       pin_offset=g.pin_offset))
+    own, vol, closed = _own_axis_volume(spec, n, step_deg)
     _, dx, _ = kinematics.piston_derivatives(jnp.asarray(own), stroke=g.stroke, conrod=g.conrod,
                                              pin_offset=g.pin_offset)
     dvol = float(g.piston_area) * np.asarray(dx)
-    closed = (own >= float(v.intake_close_deg) - 720.0) & (own < float(v.exhaust_open_deg))
 
     def central(q):  # h q'_j, zero where the stencil leaves the record
         out = np.zeros((n - 1,) + q.shape[1:])
