@@ -162,7 +162,7 @@ def test_writer_partial_resume_and_refusals(tmp_path, run):
     np.testing.assert_array_equal(back.result.pressure, np.asarray(res.pressure))
 
 
-def _one_line_error(path, match):
+def assert_one_line_error(path, match):
     with pytest.raises(jio.DatasetError) as e:
         jio.load(path)
     msg = str(e.value)
@@ -171,26 +171,26 @@ def _one_line_error(path, match):
 
 
 def test_bad_files(tmp_path, dataset):
-    _one_line_error(tmp_path / "missing.h5", "no such file")
+    assert_one_line_error(tmp_path / "missing.h5", "no such file")
     (tmp_path / "empty.h5").write_bytes(b"")
-    _one_line_error(tmp_path / "empty.h5", "is empty")
+    assert_one_line_error(tmp_path / "empty.h5", "is empty")
     (tmp_path / "text.h5").write_text("speed,pressure\n1,2\n")
-    _one_line_error(tmp_path / "text.h5", "not a jaxengine dataset")
-    _one_line_error(tmp_path, "is a directory")
+    assert_one_line_error(tmp_path / "text.h5", "not a jaxengine dataset")
+    assert_one_line_error(tmp_path, "is a directory")
     with h5py.File(tmp_path / "foreign.h5", "w") as f:
         f["x"] = np.arange(3)
-    _one_line_error(tmp_path / "foreign.h5", "not a jaxengine dataset")
+    assert_one_line_error(tmp_path / "foreign.h5", "not a jaxengine dataset")
     import scipy.io
 
     scipy.io.savemat(tmp_path / "foreign.mat", {"x": np.arange(3.0)})
-    _one_line_error(tmp_path / "foreign.mat", "not a jaxengine dataset")
+    assert_one_line_error(tmp_path / "foreign.mat", "not a jaxengine dataset")
     for ext, match in ((".h5", "truncated"), (".mf4", "truncated"), (".mat", "truncated")):
         good = tmp_path / f"good{ext}"
         jio.save(good, dataset)
         data = good.read_bytes()
         cut = tmp_path / f"cut{ext}"
         cut.write_bytes(data[: len(data) // 2])
-        _one_line_error(cut, match)
+        assert_one_line_error(cut, match)
 
 
 def test_save_refuses_existing(tmp_path, dataset):
