@@ -18,6 +18,7 @@ import numpy as np
 import jaxengine as je
 from estimators.mfb50.sensor import SENSORS
 from estimators.mfb50.torque import crank_speed
+from estimators.misfire.calibrate import misfire_excess
 from estimators.misfire.segment_time import segment_time_misfire
 
 
@@ -44,7 +45,14 @@ def _fill_ends(omega):
 
 
 def measured_speed(
-    res, spec, sensor: str = "wheel", *, timer_hz: float | None = None, tooth_times=None
+    res,
+    spec,
+    sensor: str = "wheel",
+    *,
+    timer_hz: float | None = None,
+    tooth_times=None,
+    misfire_min_threshold: float = 0.0,
+    excess: bool = False,
 ):
     """Captured speed [B, C, 720] (rad/s, 1 deg grid of cylinder 1's axis) and misfire flags
     [B, C, n_cyl] of a batch of results.
@@ -52,6 +60,8 @@ def measured_speed(
     `sensor="encoder"`: 1 deg lines on `spec.crank.encoder_mass` (the paper's free-end optical
     encoder), an 80 MHz counter by default; `"wheel"`: the flywheel's 60-2 wheel, a 1 MHz ECU
     timer by default, or the dataset's stored `tooth_times` (`ds.sensors["wheel"]`).
+    `misfire_min_threshold`: the misfire filter's floor (`MFB50Sensor.misfire_min_threshold`);
+    `excess=True` also returns each event's excess over its median (`misfire_excess`).
 
     !!! example
         ```python
@@ -66,6 +76,7 @@ def measured_speed(
     if sensor not in SENSORS:
         raise ValueError(f"sensor={sensor!r}: use one of {SENSORS}")
     n_cycles = int(np.shape(res.omega)[-2])
+    floor = misfire_min_threshold
     if sensor == "encoder":
         if getattr(res, "encoder_angle_deg", None) is None:
             raise ValueError(
@@ -80,8 +91,7 @@ def measured_speed(
         )
         angle = et.encoder_angle_deg + 720.0 * et.encoder_cycle
         omega = _fill_ends(crank_speed(et.encoder_time, angle, n_cycles=n_cycles))
-        misfire = np.asarray(segment_time_misfire(jnp.asarray(omega), spec).misfire)
-        return omega, misfire
+        return _detected(omega, jnp.asarray(omega), spec, floor, excess)
     tt = tooth_times
     if tt is None:
         tt = je.sensors.toothed_wheel(
@@ -98,8 +108,14 @@ def measured_speed(
             tooth_cycle=first(tt.tooth_cycle),
         )
     omega = _fill_ends(crank_speed(tt.tooth_time, angle, n_cycles=n_cycles))
-    misfire = np.asarray(segment_time_misfire(tt, spec).misfire)
-    return omega, misfire
+    return _detected(omega, tt, spec, floor, excess)
+
+
+def _detected(omega, signal, spec, floor, excess):
+    misfire = np.asarray(segment_time_misfire(signal, spec, min_threshold=floor).misfire)
+    if not excess:
+        return omega, misfire
+    return omega, misfire, misfire_excess(signal, spec)
 
 
 def bench_mfb50(
@@ -132,13 +148,23 @@ def bench_mfb50(
     return out
 
 
-def dataset_arrays(ds, sensor: str = "wheel", *, timer_hz: float | None = None, seed: int = 0):
+def dataset_arrays(
+    ds,
+    sensor: str = "wheel",
+    *,
+    timer_hz: float | None = None,
+    seed: int = 0,
+    misfire_min_threshold: float = 0.0,
+):
     """Everything the MFB50 sensor needs from a `je.io.Dataset` (or a result batch), per point:
     `omega` [B, C, 720], `misfire` [B, C, n_cyl] (the shared filter), `label` (bench R&W
     MFB50), `truth` (the simulator's Wiebe MFB50), `intake_pressure_bar` [B], `spec`.
 
     The wheel case uses the dataset's stored 60-2 capture (`ds.sensors["wheel"]`) unless
-    `timer_hz` asks for a new capture of the simulated motion.
+    `timer_hz` asks for a new capture of the simulated motion. `misfire_true` [B, C, n_cyl]: the
+    simulator's misfires (all False when the result has none), `misfire_excess` the filter's
+    excess of each event (`estimators.misfire.calibrate`); `misfire_min_threshold`: see
+    `measured_speed`.
     """
     res = getattr(ds, "result", ds)
     spec = getattr(ds, "spec", None)
@@ -161,7 +187,15 @@ def dataset_arrays(ds, sensor: str = "wheel", *, timer_hz: float | None = None, 
             )
     stored = getattr(ds, "sensors", {}) or {}
     tooth = stored.get("wheel") if (sensor == "wheel" and timer_hz is None) else None
-    omega, misfire = measured_speed(res, spec, sensor, timer_hz=timer_hz, tooth_times=tooth)
+    omega, misfire, excess = measured_speed(  # pyright: ignore[reportAssignmentType]
+        res,
+        spec,
+        sensor,
+        timer_hz=timer_hz,
+        tooth_times=tooth,
+        misfire_min_threshold=misfire_min_threshold,
+        excess=True,
+    )
     label = bench_mfb50(res, key=jax.random.key(seed))
     ops = getattr(ds, "ops", None)
     n = omega.shape[0]  # pyright: ignore[reportGeneralTypeIssues]
@@ -174,6 +208,12 @@ def dataset_arrays(ds, sensor: str = "wheel", *, timer_hz: float | None = None, 
         misfire=misfire,
         label=label,
         truth=np.asarray(res.mfb50_deg, np.float64),
+        misfire_excess=excess,
+        misfire_true=(
+            np.zeros(np.shape(misfire), bool)
+            if getattr(res, "misfire", None) is None
+            else np.asarray(res.misfire, bool)
+        ),
         intake_pressure_bar=p,
         spec=spec,
     )

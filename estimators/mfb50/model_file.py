@@ -80,6 +80,7 @@ def save_mfb50(
         "cylinders": list(sensor.cylinders),
         "average_cycles": sensor.average_cycles,
         "torque_per_bar": sensor.torque_per_bar,
+        "misfire_min_threshold": sensor.misfire_min_threshold,
         "spec_toml": je.spec_to_toml(sensor.spec),
         "trained_for": {
             **spec_layout,
@@ -176,6 +177,7 @@ def load_mfb50(path: str | os.PathLike) -> MFB50Sensor:
         cylinders=tuple(int(c) for c in h["cylinders"]),
         average_cycles=int(h["average_cycles"]),
         torque_per_bar=bool(h.get("torque_per_bar", False)),
+        misfire_min_threshold=float(h.get("misfire_min_threshold", 0.0)),
     )
 
 

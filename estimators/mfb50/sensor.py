@@ -106,7 +106,9 @@ class MFB50Sensor(eqx.Module):
     **Fields:** `model` (`Lolimot`), `spec` (the crank spec for the synthetic torque), `sensor`
     ("encoder" or "wheel"), `variant` ("flexible" or "rigid"), `cutoff_order`, `cylinders`
     (indices estimated: (0,) for the encoder case, all for the wheel), `average_cycles` (14),
-    `torque_per_bar` (the torque inputs divided by the intake pressure, `lolimot_inputs`).
+    `torque_per_bar` (the torque inputs divided by the intake pressure, `lolimot_inputs`),
+    `misfire_min_threshold` (the misfire filter's floor learnt in training,
+    `estimators.misfire.calibrate`; 0: none).
 
     !!! example
         ```python
@@ -129,6 +131,7 @@ class MFB50Sensor(eqx.Module):
     cylinders: tuple[int, ...] = eqx.field(static=True, default=(0, 1, 2, 3))
     average_cycles: int = eqx.field(static=True, default=14)
     torque_per_bar: bool = eqx.field(static=True, default=False)
+    misfire_min_threshold: float = eqx.field(static=True, default=0.0)
 
     @property
     def sensor_mass(self) -> int:
@@ -154,7 +157,10 @@ class MFB50Sensor(eqx.Module):
 
         x = self.inputs(omega, intake_pressure_bar)
         if misfire is None:
-            misfire = np.asarray(segment_time_misfire(jnp.asarray(omega), self.spec).misfire)
+            det = segment_time_misfire(
+                jnp.asarray(omega), self.spec, min_threshold=self.misfire_min_threshold
+            )
+            misfire = np.asarray(det.misfire)
         mis = np.asarray(misfire, dtype=bool)[:, list(self.cylinders)]
         ok = np.all(np.isfinite(x), axis=-1) & ~mis
         y = np.full(x.shape[:2], np.nan)

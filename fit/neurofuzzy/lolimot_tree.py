@@ -165,6 +165,7 @@ def lolimot(
     input_names: tuple[str, ...] = (),
     ridge: float = 1e-6,
     min_share: float = 0.0,
+    region_inputs=None,
     dtype=jnp.float32,
 ) -> tuple[Lolimot, LolimotReport]:
     """Build a LOLIMOT model of `y` from inputs `x` by axis-orthogonal splits of the worst model.
@@ -179,6 +180,8 @@ def lolimot(
         ridge: relative Tikhonov term of each local least-squares problem.
         min_share: a split is only kept if both halves hold at least this share of the
             worst model's validity mass (0 = Nelles' plain rule).
+        region_inputs: [N', p] raw inputs the out-of-region statistics are taken from (default
+            `x`); the per-cycle inputs when `x` holds cycle averages, whose spread is smaller.
 
     Returns: (model, `LolimotReport`).
 
@@ -248,7 +251,12 @@ def lolimot(
         splits.append(split)
         rmse.append(float(np.sqrt(np.mean(e**2))))
 
-    mean, whiten, d2_max = _training_statistics(u)
+    if region_inputs is None:
+        u_region = u
+    else:
+        xr = np.asarray(region_inputs, np.float64)
+        u_region = 2.0 * (xr - low) / (high - low) - 1.0
+    mean, whiten, d2_max = _training_statistics(u_region)
     model = Lolimot(
         input_low=jnp.asarray(low, dtype),
         input_high=jnp.asarray(high, dtype),

@@ -72,7 +72,8 @@ def _register() -> None:
 
     app.command("observe")(observe)
 
-    from jaxengine.cli.lolimot import predict_lolimot, train_lolimot
+    from jaxengine.cli.lolimot import predict_lolimot
+    from jaxengine.cli.lolimot_train import train_lolimot
 
     train_app.command("lolimot")(train_lolimot)
     predict_app.command("lolimot")(predict_lolimot)

@@ -313,6 +313,8 @@ def test_cli_train_and_predict_lolimot(small_dataset):
     r = run(app, args)
     assert r.exit_code == 0, r.output
     assert (d / "m.eqx").exists()
+    assert "validation RMSE: model" in r.output and "B1" in r.output
+    assert "flagged out of region" in r.output
     r = run(app, args)  # refuses to overwrite
     assert r.exit_code == 1 and "already exists" in r.output
     r = run(
@@ -341,10 +343,30 @@ def test_cli_train_and_predict_lolimot(small_dataset):
         ):
             assert f[name].shape == (6, 16, 4), name
         pred, true = f["mfb50_pred"][()], f["mfb50_true"][()]
+        valid, reason = f["cycle_valid"][()], f["invalid_reason"][()]
+        # every missing estimate is flagged with a reason, every flagged one is missing
+        np.testing.assert_array_equal(valid == 1, np.isfinite(pred))
+        assert np.all((reason == 0) == (valid == 1))
+        assert set(np.unique(reason)) <= {0, 1, 2, 3}
+        # in-range, normal cycles (the training points): flags at most at the stated rates
+        normal = ~f["misfire_filtered"][()] & (valid == 1)
+        assert f["out_of_region"][()][normal].mean() <= 0.05
+        assert f["misfire_filtered"][()].mean() <= 0.01
         ok = np.isfinite(pred) & np.isfinite(true)
         assert ok.sum() > 200
         assert np.all(np.abs(pred[ok] - true[ok]) < 15.0)  # a sane estimate, not a score
         assert list(f.attrs["cylinders"]) == [1, 2, 3, 4]
+    # --strict: refused (nothing written) exactly when the printed scores do not beat B1 / B0
+    r = run(app, args[:-3] + ["--strict", "--out", str(d / "s.eqx"), "--data", str(d / "run.h5")])
+    import re
+
+    rm = [
+        float(v)
+        for v in re.findall(r"RMSE: model ([\d.]+) deg, B0 ([\d.]+) deg, B1 ([\d.]+)", r.output)[0]
+    ]
+    pts = re.findall(r"left-out points .* model ([\d.]+) deg, B0 ([\d.]+) deg", r.output)
+    beats = rm[0] < rm[2] and all(float(a) < float(b) for a, b in pts)
+    assert (r.exit_code == 0) == beats and (d / "s.eqx").exists() == beats, r.output
     r = run(app, ["train", "lolimot", "--data", str(d / "nope.h5"), "--out", str(d / "x.eqx")])
     assert r.exit_code == 1 and "no such file" in r.output
     r = run(app, args[:-3] + ["--sensor", "hall", "--overwrite"])
