@@ -112,6 +112,50 @@ def read_records(
 AUTO_ALPHAS = (1.0, 1.0 / 16, 1.0 / 64, 0.0)
 
 
+def read_all(paths, **kw):
+    """The records of every file, in order, and each record's nominal operating point (a
+    dataset's speed, intake pressure and spark advance; a record file's records each their own)."""
+    import jaxengine as je
+
+    recs, points = [], []
+    for path in paths:
+        r = read_records(path, **kw)
+        check_finite(path, r, kw["rate_hz"])
+        recs += r
+        if _is_record_file(path):
+            points += [(str(path), i) for i in range(len(r))]
+        else:
+            o = je.io.load(path).ops
+            n = len(r)
+            cols = [np.broadcast_to(np.asarray(getattr(o, k), float), (n,)) for k in _OPS]
+            points += [tuple(round(float(c[i]), 4) for c in cols) for i in range(n)]
+    return recs, points
+
+
+_OPS = ("speed_rpm", "intake_pressure_bar", "spark_advance_deg")
+
+
+def check_same_layout(paths) -> None:
+    """ValueError naming the file and the field when the datasets are not of one engine and
+    wheel (record files know no layout: nothing to compare)."""
+    from jaxengine import io as jio
+
+    first, seen = None, {}
+    for path in paths:
+        if _is_record_file(path):
+            continue
+        lay = jio.read_layout(path)
+        if first is None:
+            first, seen = path, lay
+            continue
+        for field in jio.LAYOUT_FIELDS:
+            if field in seen and field in lay and seen[field] != lay[field]:
+                raise ValueError(
+                    f"--data {path}: {field} {lay[field]} differs from {first}'s "
+                    f"{seen[field]}; train one model per engine and wheel"
+                )
+
+
 def _split(recs, val_fraction):
     learn, val = [], []
     for x, y, _ in recs:
@@ -136,12 +180,17 @@ def _parse_alpha(text: str):
 def _is_record_file(path: Path) -> bool:
     import h5py
 
-    with h5py.File(path, "r") as f:
-        return "speed" in f and "pressure" in f and "rate_hz" in f.attrs
+    try:
+        with h5py.File(path, "r") as f:
+            return "speed" in f and "pressure" in f and "rate_hz" in f.attrs
+    except OSError:  # not HDF5: a dataset of another format (MDF4, .mat)
+        return False
 
 
 def train_tdnn(
-    data: Path = typer.Option(..., "--data", help="training data (.h5 dataset or record file)."),
+    data: list[Path] = typer.Option(
+        ..., "--data", help="training data (.h5 dataset or record file); repeat for several."
+    ),
     out: Path = typer.Option(..., "--out", help="model file to write (e.g. tdnn.eqx)."),
     delays: int = typer.Option(
         1000, help="K, delays in samples at the network rate (1000 = 98 ms)."
@@ -163,11 +212,18 @@ def train_tdnn(
         "(datasets only; record files use 1).",
     ),
     seed: int = typer.Option(0, help="PRNG seed."),
+    strict: bool = typer.Option(
+        False, "--strict", help="fail (exit 1, nothing written) when the model does not beat B1."
+    ),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out."),
 ):
     """Train a TDNN (paper 001) from crank speed to cylinder pressure.
 
-    Example: `jaxengine train tdnn --data train.h5 --out tdnn.eqx --delays 1000`
+    The validation R2 (last `--val-fraction` of each record) is printed beside B0's (the mean
+    cycle of all training records) and B1's (of the same operating point's); a model that does
+    not beat B1 is saved with a warning, or refused with `--strict`.
+
+    Example: `jaxengine train tdnn --data a.h5 --data b.h5 --out tdnn.eqx --delays 1000`
     """
     import jax
 
@@ -183,18 +239,21 @@ def train_tdnn(
         _fail(f"--val-fraction must be in (0, 0.5), got {val_fraction}.")
     try:
         alpha = _parse_alpha(cycle_alpha)
-        recs = read_records(data, rate_hz=rate, decimation=5, cylinder=cylinder)
-        check_finite(data, recs, rate)
+        for path in data:
+            if not path.exists():
+                raise ValueError(f"--data {path}: no such file.")
+        check_same_layout(data)
+        recs, points = read_all(data, rate_hz=rate, decimation=5, cylinder=cylinder)
         if alpha is None:  # auto: least squares at K for each conditioning, best on validation
-            is_dataset = not _is_record_file(data)
+            is_dataset = not any(_is_record_file(p) for p in data)
             alpha, best, chosen = 1.0, -np.inf, recs
             for a in AUTO_ALPHAS if is_dataset else (1.0,):
                 r = (
                     recs
                     if a == 1.0
-                    else read_records(
+                    else read_all(
                         data, rate_hz=rate, decimation=5, cylinder=cylinder, cycle_alpha=a
-                    )
+                    )[0]
                 )
                 lv = _split(r, val_fraction)
                 _, inf = fit.fit_tdnn(lv[0], delays, val_records=lv[1], steps=0, rate_hz=rate)
@@ -203,9 +262,9 @@ def train_tdnn(
                     alpha, best, chosen = a, inf.val_r2, r
             recs = chosen
         elif alpha < 1.0:
-            recs = read_records(
-                data, rate_hz=rate, decimation=5, cylinder=cylinder, cycle_alpha=alpha
-            )
+            recs = read_all(data, rate_hz=rate, decimation=5, cylinder=cylinder, cycle_alpha=alpha)[
+                0
+            ]
         learn, val = _split(recs, val_fraction)
         typer.echo(
             f"{len(recs)} record(s), {sum(r[0].size for r in recs) / rate:.1f} s at {rate:g} Hz; "
@@ -236,12 +295,25 @@ def train_tdnn(
         f"(kept the {info.kept.replace('_', ' ')} model; cycle_alpha {alpha:g})",
         err=True,
     )
-    save_tdnn(
-        out,
-        model,
-        meta={"data": str(data), "val_r2": info.val_r2, "ridge": info.ridge, "kept": info.kept},
-        trained_for=data,
+    from estimators.tdnn.validation import validation_r2
+
+    scores = validation_r2(model, learn, val, points)
+    typer.echo(
+        f"validation R2: TDNN {scores['model']:.4f}, B0 {scores['B0']:.4f} (mean cycle), "
+        f"B1 {scores['B1']:.4f} (mean cycle of the operating point)",
+        err=True,
     )
+    if not scores["model"] > scores["B1"]:
+        msg = (
+            f"the TDNN (validation R2 {scores['model']:.4f}) does not beat B1, the mean cycle "
+            f"of its operating point ({scores['B1']:.4f})"
+        )
+        if strict:
+            _fail(msg + "; nothing written (more data, another --delays or --steps)")
+        typer.echo(f"warning: {msg}; --strict refuses such a model", err=True)
+    meta = {"data": [str(p) for p in data], "val_r2": info.val_r2, "ridge": info.ridge}
+    meta.update(kept=info.kept, val_r2_baselines={"B0": scores["B0"], "B1": scores["B1"]})
+    save_tdnn(out, model, meta=meta, trained_for=data[0])
     typer.echo(f"wrote {out}")
 
 

@@ -153,3 +153,34 @@ def test_speed_signal_pipeline_tracks_the_true_speed():
     # Tooth-averaged speed, cubic between mid-tooth knots: within 0.1 % of the mean speed.
     assert np.max(np.abs(v[ok] - ref[ok])) < 1e-3 * mean
     assert np.asarray(es.decimate(np.arange(10), 5)).tolist() == [0, 5]
+
+
+def _periodic_records(path, n=8000, rate=RATE):
+    """Speed that says nothing (noise on 300 rad/s), pressure locked to the crank angle: the
+    mean cycle (B1) predicts it, a TDNN of the speed cannot."""
+    rng = np.random.default_rng(1)
+    x = 300.0 + 0.2 * rng.standard_normal((2, n))
+    angle = np.concatenate([np.zeros((2, 1)), np.cumsum(0.5 * (x[:, 1:] + x[:, :-1]), 1)], 1)
+    y = 3e6 + 1e6 * np.cos(0.5 * angle / rate)
+    with h5py.File(path, "w") as f:
+        f.create_dataset("speed", data=x)
+        f.create_dataset("pressure", data=y)
+        f.attrs["rate_hz"] = rate
+    return path
+
+
+def test_train_reports_baselines_and_strict_refuses_a_model_below_b1(tmp_path):
+    a, b = _records(tmp_path / "a.h5"), _records(tmp_path / "b.h5", n_rec=1)
+    base = ["train", "tdnn", "--delays", "64", "--steps", "0"]
+    r = CliRunner().invoke(
+        app, base + ["--data", str(a), "--data", str(b), "--out", str(tmp_path / "m.eqx")]
+    )
+    assert r.exit_code == 0, r.output
+    assert "B0" in r.output and "B1" in r.output and "warning" not in r.output
+    assert "3 record(s)" in r.output  # both files read
+    flat = _periodic_records(tmp_path / "p.h5")
+    out = tmp_path / "p.eqx"
+    r = CliRunner().invoke(app, base + ["--data", str(flat), "--out", str(out), "--strict"])
+    assert r.exit_code == 1 and "does not beat B1" in r.output and not out.exists(), r.output
+    r = CliRunner().invoke(app, base + ["--data", str(flat), "--out", str(out)])
+    assert r.exit_code == 0 and "warning" in r.output and out.exists(), r.output
