@@ -1,6 +1,7 @@
 """Fitting: crank-train and Wiebe identification, engine twins, LOLIMOT construction, training
 loop."""
 
+from . import control as control
 from .crank import CrankReport, identify_crank
 from .neurofuzzy import LolimotReport, cycle_averaged, fine_tune_lolimot, lolimot
 from .tdnn import (

@@ -5,6 +5,7 @@ import sys as _sys
 
 from . import (
     analysis as analysis,
+    control as control,
     io as io,
     maps as maps,
     presets as presets,
@@ -12,6 +13,7 @@ from . import (
     sensors as sensors,
     simulator as simulator,
 )
+from .control import simulate_closed_loop as simulate_closed_loop
 from .physics import kinematics as kinematics
 from .physics.combustion import Wiebe as Wiebe
 from .physics.crank import modal_analysis as modal_analysis

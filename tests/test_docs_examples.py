@@ -62,6 +62,10 @@ SLOW = (
     "refine_record(",
     "simulated_batches(",
     "jaxengine simulate",
+    "simulate_closed_loop(",
+    "calibrate_spark_map(",
+    "tune_pi(",
+    "jaxengine control",
 )
 
 FENCE = re.compile(

@@ -6,6 +6,13 @@ from .data import (
     measured_speed as measured_speed,
 )
 from .lolimot import Lolimot as Lolimot
+from .loop_sensor import (
+    LoopMFB50Sensor as LoopMFB50Sensor,
+    loop_mfb50_sensor as loop_mfb50_sensor,
+    load_loop_mfb50 as load_loop_mfb50,
+    loop_training_set as loop_training_set,
+    save_loop_mfb50 as save_loop_mfb50,
+)
 from .model_file import load_mfb50 as load_mfb50, save_mfb50 as save_mfb50
 from .sensor import (
     INPUT_NAMES as INPUT_NAMES,

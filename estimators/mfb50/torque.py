@@ -105,7 +105,7 @@ def crank_speed(edge_time_s, edge_angle_deg, *, n_cycles: int, step_deg: float =
     return out.reshape(t.shape[:-1] + (n_cycles, n_s))
 
 
-def _chain(spec):
+def chain_matrices(spec):
     """Mean inertia (dyno rotor on the load mass), damping and stiffness matrices."""
     from jaxengine.physics.crank import chain_apply, mean_inertia
 
@@ -121,7 +121,7 @@ def _chain(spec):
 def _transfers(spec, w, sensor_mass):
     """Speed transfers G[m, i, f] from a torque on mass m to the speed of mass i at angular
     frequencies w [..., F] (rad/s); G = i w (K - w^2 M + i w C)^-1."""
-    M, C, K = _chain(spec)
+    M, C, K = chain_matrices(spec)
     n = M.size
     s = 1j * np.asarray(w)[..., None, None]
     Z = K - (np.asarray(w)[..., None, None] ** 2) * np.diag(M) + s * C  # [..., F, n, n]
@@ -133,7 +133,7 @@ def _transfers(spec, w, sensor_mass):
     return G
 
 
-def _throw_terms(spec, theta_deg):
+def throw_terms(spec, theta_deg):
     """m_A x'^2, m_A x' x'' at own angles theta_deg [..., n_cyl], and the cycle mean m_A <x'^2>."""
     g = spec.geometry
     _, dx, ddx = kinematics.piston_derivatives(
@@ -220,7 +220,7 @@ def synthetic_torque(
     spec_v = np.fft.rfft(v0)
     order = np.fft.rfftfreq(n, d=step / 360.0)  # cycles per revolution (engine orders)
     w = order * big_omega  # rad/s: order k turns k times per revolution
-    M, _, _ = _chain(spec)
+    M, _, _ = chain_matrices(spec)
     j_total = float(M.sum())
     w_cut = float(cutoff_order) * big_omega
     lam = 1.0 / (w_cut * j_total) ** 2  # |H_rigid(w_cut)|^2
@@ -231,7 +231,7 @@ def synthetic_torque(
     n_cyl = firing.size
     theta1 = -360.0 + step * np.arange(n)  # cylinder-1 axis, continuous over cycles
     own = np.mod(theta1[:, None] - firing[None, :] + 360.0, 720.0) - 360.0  # [n, n_cyl]
-    ma_dx2, ma_dxddx, ma_mean = _throw_terms(spec, own)
+    ma_dx2, ma_dxddx, ma_mean = throw_terms(spec, own)
     cyl_mass = list(spec.crank.cylinder_mass)
 
     def total(speed, accel):

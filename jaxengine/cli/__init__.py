@@ -72,6 +72,10 @@ def _register() -> None:
 
     app.command("observe")(observe)
 
+    from jaxengine.cli.control import control
+
+    app.command("control")(control)
+
     from jaxengine.cli.lolimot import predict_lolimot
     from jaxengine.cli.lolimot_train import train_lolimot
 

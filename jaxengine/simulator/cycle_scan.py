@@ -25,6 +25,7 @@ from jaxengine.simulator.conditions import (
     recorded_states,
     reset_integrals,
 )
+from jaxengine.simulator.cycle_hook import CycleRecord
 from jaxengine.simulator.dynamics import CycleInputs, Flags, angle_terms, vector_field
 from jaxengine.simulator.result import CycleEnergy
 from jaxengine.simulator.solvers import DiffraxReference, LinearlyImplicitTrapezoid
@@ -44,10 +45,11 @@ class SimOptions(NamedTuple):
 
 @eqx.filter_jit
 def scan_cycles(
-    spec, op, key, wiebe_override, misfire_pattern, schedule, solver, static: SimOptions
+    spec, op, key, wiebe_override, misfire_pattern, schedule, solver, static: SimOptions, hook=None
 ):
     """Warm-up, then `static.n_cycles` recorded cycles (plus one that completes the later
-    cylinders' own windows); returns the assembled `SimResult`."""
+    cylinders' own windows); returns the assembled `SimResult`, and with a `hook`
+    (`jaxengine.simulator.cycle_hook`) also its per-cycle outputs [n_cycles + 1, ...]."""
     n_cyl = spec.n_cylinders
     flags = static.flags
     n_steps = int(round(720.0 / static.step_deg))
@@ -130,12 +132,14 @@ def scan_cycles(
         return jax.lax.scan(output_interval, y, (ang_start, ang_end))
 
     def cycle(carry, x):
-        y, w_prev, load_torque, feedforward, friction_torque, residual, result = carry
+        y, w_prev, load_torque, feedforward, friction_torque, residual, result, hooked = carry
         cycle_keys, perturbed, dyno_inertia, override, pattern, op_k = x
         if op_k is None:
             op_k, cond = op, cond_warm
         else:
             cond = operating_conditions(spec, op_k)
+        if hook is not None:
+            op_k = hook.actuate(op_k, hooked)  # timing only: the conditions stay
         fresh_energy = jnp.ones((n_cyl,))
         w_nom = per_cylinder(nominal_wiebe(spec, op_k, residual, fresh_energy), n_cyl)
         if override is not None:
@@ -149,6 +153,8 @@ def scan_cycles(
             w_cur = eqx.tree_at(
                 lambda t: t.burn_limit, w_cur, jnp.minimum(w_cur.burn_limit, pattern)
             )
+        if hook is not None:
+            w_cur = hook.combustion(w_cur, hooked)
         # The hazard stops at EVO, at the burn limit, or at u = 1.5 where 1 - x_b = 1e-10: past
         # that it only grows (a (m+1) u^m / duration) and would make the step unstable.
         end_prev = jnp.minimum(
@@ -241,8 +247,14 @@ def scan_cycles(
             potential_end=pe1,
             gas_work_abs=y1.crank.gas_work_abs,
         )
-        new_carry = (y1, w_cur, load_new, feedforward_new, friction_new, residual_new, result)
-        return new_carry, (recs, w_cur, load_torque, duration, energy, cond.fresh_heat)
+        hook_out = None
+        if hook is not None:
+            record = CycleRecord(pressure, omega, time, w_cur, op_k, duration, c1.work)
+            hooked, hook_out = hook.update(hooked, record, perturbed)
+        new_carry = (
+            y1, w_cur, load_new, feedforward_new, friction_new, residual_new, result, hooked
+        )  # fmt: skip
+        return new_carry, (recs, w_cur, load_torque, duration, energy, cond.fresh_heat, hook_out)
 
     # --- draws: one key per (own cycle, cylinder), from (key, cycle index) -----------------
     n_rec = static.n_cycles + 1  # one extra cycle completes the later cylinders' own windows
@@ -269,6 +281,7 @@ def scan_cycles(
         jnp.zeros((n_cyl,)),
         jnp.full((n_cyl,), 0.08),
         jnp.zeros((), jnp.int32),
+        None if hook is None else hook.init(spec, op, n_out),
     )
     # All warm-up cycles but the last hold the speed (the gas exchange settles and the
     # controller learns the load); the last runs on the dynamometer to settle the crank train.
@@ -305,7 +318,8 @@ def scan_cycles(
         ),
     )
     carry, scanned = jax.lax.scan(cycle, carry, x_rec)
-    return assemble_result(spec, static, scanned, carry[-1], volume_out, dvolume_out, n_out)
+    res = assemble_result(spec, static, scanned[:-1], carry[-2], volume_out, dvolume_out, n_out)
+    return res if hook is None else (res, scanned[-1])
 
 
 def lane_spec(spec, op):

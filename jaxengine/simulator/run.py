@@ -35,6 +35,7 @@ def simulate(
     misfire=None,
     schedule: OperatingPoint | None = None,
     throw: bool = False,
+    hook=None,
 ) -> SimResult:
     """Simulate `n_cycles` recorded engine cycles at one operating point.
 
@@ -56,6 +57,8 @@ def simulate(
       cycle k runs at `schedule[k]` (speed set-point, manifolds, timing, mixture), continuing
       from the state of cycle k-1; `op` is the warm-up point (usually `schedule[0]`).
     - `throw`: raise if the result code is not 0 (under vmap: if any element failed).
+    - `hook`: a per-cycle hook (`jaxengine.simulator.cycle_hook`, e.g. the closed loop of
+      `je.simulate_closed_loop`); with one, the return is `(SimResult, hook outputs)`.
 
     **Returns:** a `SimResult` (its fields and units are documented there).
 
@@ -120,4 +123,4 @@ def simulate(
         )
     if misfire is not None:
         misfire = jnp.broadcast_to(jnp.asarray(misfire, float), (static.n_cycles, spec.n_cylinders))
-    return scan_cycles(spec, op, key, wiebe, misfire, schedule, solver, static)
+    return scan_cycles(spec, op, key, wiebe, misfire, schedule, solver, static, hook)

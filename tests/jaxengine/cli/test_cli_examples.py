@@ -26,6 +26,7 @@ EXAMPLES = [
     (["observe"], ["--online"]),
     (["train", "tdnn"], ["--delays", "32", "--steps", "2", "--cycle-alpha", "1"]),
     (["predict", "tdnn"], []),
+    (["control"], ["--engine", "si-1cyl", "--cycles", "4", "--plot", "loop.png"]),
 ]
 
 
@@ -60,5 +61,7 @@ def test_every_documented_example_runs(tmp_path, monkeypatch):
         "obs.h5",
         "tdnn.eqx",
         "pred.h5",
+        "loop.h5",
+        "loop.png",
     ):
         assert (tmp_path / name).exists(), name

@@ -200,6 +200,7 @@ VERBS = [
     ["predict", "lolimot"],
     ["fit", "crank"],
     ["fit", "wiebe"],
+    ["control"],
 ]
 
 
