@@ -78,15 +78,8 @@ def scan_cycles(
         jnp.mod(g.firing_angles_deg - 90.0 + 360.0, 720.0) / static.output_step_deg
     ).astype(jnp.int32)
 
-    # Reverse mode recomputes each step instead of storing its intermediates: the state is all
-    # that is saved per step, which keeps the backward pass memory-bound work small.
-    step = (
-        jax.checkpoint(
-            solver.step, static_argnums=(1,), policy=jax.checkpoint_policies.nothing_saveable
-        )
-        if isinstance(solver, LinearlyImplicitTrapezoid)
-        else None
-    )
+    # What reverse mode stores per step is the solver's choice (its `adjoint`).
+    step = solver.step if isinstance(solver, LinearlyImplicitTrapezoid) else None
 
     def integrate_cycle(y, cyc, cond):
         if isinstance(solver, DiffraxReference):

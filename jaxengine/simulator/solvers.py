@@ -23,6 +23,10 @@ import jax.numpy as jnp
 
 from jaxengine.physics.crank import chain_apply, chain_diagonals, solve_tridiagonal
 from jaxengine.simulator.dynamics import crank_inertia, damped_vector_field
+from jaxengine.simulator.packed_adjoint import packed_vjp
+
+
+_ADJOINTS = ("recompute", "store", "packed")
 
 
 class AbstractEngineSolver(eqx.Module):
@@ -32,6 +36,13 @@ class AbstractEngineSolver(eqx.Module):
 class LinearlyImplicitTrapezoid(AbstractEngineSolver):
     """Fast fixed-step default (see the module docstring); the step is `simulate(step_deg=)`.
 
+    `adjoint` sets what reverse mode keeps of each step (each cycle is recomputed on the way
+    back, so this is per cycle): "recompute" (default) only the state, the backward runs the
+    step again first (least memory); "store" every intermediate, the backward only transposes;
+    "packed" the linearisation's residuals packed into one array per dtype
+    (`jaxengine.simulator.packed_adjoint`; reverse mode only: no `jax.jvp`/`jax.jacfwd`).
+    The gradients agree to rounding; benchmarks/gradient_cost.py gives time and memory.
+
     !!! example
         ```python
         import jax, jaxengine as je
@@ -40,8 +51,27 @@ class LinearlyImplicitTrapezoid(AbstractEngineSolver):
         ```
     """
 
+    adjoint: str = eqx.field(static=True, default="recompute")
+
+    def __check_init__(self):
+        if self.adjoint not in _ADJOINTS:
+            raise ValueError(
+                f"LinearlyImplicitTrapezoid(adjoint=...) must be one of {_ADJOINTS}, "
+                f"got {self.adjoint!r}"
+            )
+
     def step(self, spec, flags, cond, cyc, ang0, ang1, y, h):
-        """One step of size h (rad) from the grid point of ang0 to that of ang1."""
+        """One step of size h (rad) from the grid point of ang0 to that of ang1, its reverse
+        mode as `adjoint` says."""
+        if self.adjoint == "packed":
+            return packed_vjp(self._step, spec, flags, cond, cyc, ang0, ang1, y, h)
+        if self.adjoint == "recompute":
+            return jax.checkpoint(
+                self._step, static_argnums=(1,), policy=jax.checkpoint_policies.nothing_saveable
+            )(spec, flags, cond, cyc, ang0, ang1, y, h)
+        return self._step(spec, flags, cond, cyc, ang0, ang1, y, h)
+
+    def _step(self, spec, flags, cond, cyc, ang0, ang1, y, h):
         ref = spec.crank.load_mass
         inertia = crank_inertia(spec, cond, cyc, ang0, y)
         inv_omega = 1.0 / y.crank.omega[ref]
