@@ -2,11 +2,13 @@
 
 The loop hands over the flywheel speed of the last two cycles (`je.control.CycleSignals`);
 the synthetic torque of the rigid variant (paper 002, eq. 5 corrected:
-J(theta) theta'' - T_mass, `estimators.synthetic_torque`) is computed on those 1440 deg with
-`jnp.fft` (the linear trend apart, the acceleration low-passed at `cutoff_order`), sampled at
--36..36 deg around each cylinder's latest closed event, and fed with the cycle's speed and
-manifold pressure to the LOLIMOT model. An estimate is invalid where the window's mean torque
-is not positive (no combustion: a misfire) or the input lies outside the model's region.
+J(theta) theta'' - T_mass, `estimators.synthetic_torque`) is computed at the 13 angles -36..36 deg
+around each cylinder's latest closed event only, the acceleration from a derivative-of-Gaussian
+filter with its -3 dB point at `cutoff_order` (the offline sensor's FFT low-pass would cost a
+1440-point transform a cycle), and fed with the cycle's speed and
+manifold pressure to the LOLIMOT model. An estimate is invalid where the input lies outside the
+model's region (`Lolimot.out_of_region`, which also catches the torque shape of a misfire: the
+model is trained on burning cycles only) or is not finite.
 The same `inputs` make the training set from simulated records (`loop_training_set`), so the
 model is trained on exactly what it sees in the loop.
 """
@@ -37,25 +39,27 @@ class LoopMFB50Sensor(eqx.Module):
     cutoff_order: float = eqx.field(static=True)
     torque_per_bar: bool = eqx.field(static=True)
 
-    def torque(self, omega2):
-        """Synthetic torque [2 S] (N m) of the two-cycle speed `omega2` [2 S] (rad/s)."""
-        n = omega2.shape[-1]
-        phi = jnp.deg2rad(self.step_deg) * jnp.arange(n)
-        big = jnp.mean(omega2)
-        pc = phi - jnp.mean(phi)
-        slope = jnp.sum(pc * (omega2 - big)) / jnp.sum(pc * pc)
-        v0 = omega2 - big - slope * pc
-        w = jnp.fft.rfftfreq(n, d=self.step_deg / 360.0) * big
-        lowpass = 1.0 / (1.0 + (w / (self.cutoff_order * big)) ** 2)
-        acc = jnp.fft.irfft(1j * w * jnp.fft.rfft(v0) * lowpass, n) + slope * big
-        return (self.inertia + self.varying) * acc + self.mass_term * omega2**2
+    def kernel(self):
+        """Derivative-of-Gaussian taps [2 h + 1] (per sample) for d omega / d theta: a low-pass
+        whose -3 dB point is at `cutoff_order` per revolution (sigma = 0.1874 rev / order)."""
+        sigma = 0.1874 * 360.0 / self.cutoff_order / self.step_deg  # samples
+        half = int(np.ceil(3.0 * sigma))
+        j = np.arange(-half, half + 1, dtype=np.float64)
+        g = j * np.exp(-0.5 * (j / sigma) ** 2)
+        return g / np.sum(j * g)  # exact on a linear ramp
 
     def inputs(self, omega2, speed_rpm, intake_pressure_bar, lag):
         """LOLIMOT inputs [n_cyl, 15] of each cylinder's latest closed event (`lag` [n_cyl])."""
-        trace = self.torque(omega2)
+        taps = self.kernel()
+        half = taps.size // 2
         tdc = jnp.asarray(self.firing_deg) - 720.0 * lag + 1080.0
         idx = jnp.round((tdc[:, None] + jnp.asarray(WINDOW_DEG)[None, :]) / self.step_deg)
-        windows = trace[idx.astype(jnp.int32)]  # [n_cyl, 13]
+        idx = idx.astype(jnp.int32)  # [n_cyl, 13] samples of the two-cycle buffer
+        around = omega2[idx[..., None] + np.arange(-half, half + 1)]  # [n_cyl, 13, taps]
+        w = omega2[idx]
+        # d omega / dt = omega d omega / d theta; the torque of eq. 5 at the 13 angles
+        accel = w * (around @ jnp.asarray(taps)) / np.deg2rad(self.step_deg)
+        windows = (self.inertia + self.varying[idx]) * accel + self.mass_term[idx] * w**2
         if self.torque_per_bar:
             windows = windows / intake_pressure_bar
         n_cyl = windows.shape[0]
@@ -67,10 +71,8 @@ class LoopMFB50Sensor(eqx.Module):
             raise ValueError("LoopMFB50Sensor: no model; train one (see loop_training_set)")
         x = self.inputs(s.omega, s.speed_rpm, s.intake_pressure_bar, s.lag)
         mfb50 = self.model(x)
-        torque = x[:, : len(WINDOW_DEG)]
-        fired = jnp.mean(torque, axis=-1) > 0.0
-        valid = fired & ~self.model.out_of_region(x) & jnp.isfinite(mfb50)
-        work = jnp.sum(torque, axis=-1) * jnp.deg2rad(WINDOW_DEG[1] - WINDOW_DEG[0])
+        valid = ~self.model.out_of_region(x) & jnp.isfinite(mfb50)
+        work = jnp.sum(x[:, : len(WINDOW_DEG)], axis=-1) * np.deg2rad(WINDOW_DEG[1] - WINDOW_DEG[0])
         return Observation(
             jnp.where(valid, mfb50, 0.0), valid, work, s.speed_rpm, s.intake_pressure_bar, s.lag
         )

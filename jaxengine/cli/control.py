@@ -185,7 +185,7 @@ def _control(args, values):
                 step_deg=args["step"],
             )
     ctrl = (
-        je.control.OpenLoopMap(smap)
+        je.control.OpenLoopMap(smap, target_mfb50_deg=args["target_mfb50"])
         if args["open_loop"]
         else je.control.MFB50PI(
             smap,
@@ -210,13 +210,6 @@ def _control(args, values):
             step_deg=args["step"],
         )
         loop = jax.device_get(loop)
-    if args["open_loop"]:
-        loop = je.control.ClosedLoopResult(
-            **{
-                **vars_of(loop),
-                "mfb50_target": np.full_like(np.asarray(loop.mfb50_true), args["target_mfb50"]),
-            }
-        )
     _write(out, loop, prof, smap, args)
     s = je.control.loop_scores(loop, settle_from=min(cycles // 3, 30))
     code = int(loop.result)
@@ -229,10 +222,6 @@ def _control(args, values):
     )
     if plot is not None:
         _plot(plot, loop)
-
-
-def vars_of(module):
-    return {f: getattr(module, f) for f in module.__dataclass_fields__}
 
 
 def _sensor(name, spec, step):

@@ -30,6 +30,7 @@ class PIState(NamedTuple):
 
 class OpenLoopMap(eqx.Module):
     """The open-loop reference: the spark map's value, whatever the sensor says.
+    `target_mfb50_deg` is the MFB50 the map was calibrated for (used for scoring only).
 
     !!! example
         ```python
@@ -41,6 +42,7 @@ class OpenLoopMap(eqx.Module):
     """
 
     feedforward: SparkMap
+    target_mfb50_deg: float = eqx.field(static=True, default=8.0)
     spark_min_deg: float = eqx.field(static=True, default=-10.0)
     spark_max_deg: float = eqx.field(static=True, default=50.0)
 
