@@ -58,3 +58,17 @@ def enable_compile_cache() -> Path | None:
     jax.config.update("jax_compilation_cache_dir", str(folder))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_TIME_S)
     return folder
+
+
+def program_dir() -> Path | None:
+    """The folder `jaxengine simulate` keeps its traced batch programs in (`je.maps.StoredProgram`):
+    `programs/` in the compilation cache's folder; None with the cache off.
+
+    !!! example
+        ```python
+        from jaxengine.cli.compile_cache import program_dir
+        program_dir()              # <cache folder>/programs, or None under JAXENGINE_NO_CACHE
+        ```
+    """
+    folder = enable_compile_cache()
+    return None if folder is None else folder / "programs"

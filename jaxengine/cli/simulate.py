@@ -66,7 +66,10 @@ def simulate(
         None, min=0, help="Seed; operating point i draws from fold_in(key(seed), i) (default 0)."
     ),
     batch_size: int = typer.Option(
-        64, min=1, help="Operating points per batch (one vmap; durable after each)."
+        None,
+        min=1,
+        help="Operating points per batch, durable after each (default: 256 per device, the "
+        "widest compiled vmap; smaller maps run in lanes of 16 or 64).",
     ),
     map_file: Path = typer.Option(
         None,
@@ -77,7 +80,12 @@ def simulate(
         None, "--format", help="h5, mdf or mat (default: from the --out extension)."
     ),
     step: float = typer.Option(
-        None, min=0.01, max=10.0, help="step_deg: integration step (crank deg, default 0.5)."
+        None,
+        min=0.01,
+        max=10.0,
+        help="step_deg: integration step (crank deg). Default: per point by speed, the largest "
+        "the convergence check supports: 1 from 2000 rpm, 0.5 below (never coarser than the "
+        "output step; docs: guide/simulate, integration step).",
     ),
     output_step: float = typer.Option(
         None, min=0.01, max=10.0, help="output_step_deg: stored sample step (crank deg, default 1)."
@@ -204,11 +212,17 @@ def _simulate(
     target = mapped.target if mapped else None
     if target:
         ops = solve_targets(spec, ops, target, seed, n_cycles, options)
+    stored = dict(options)
+    if "step_deg" not in options:  # the rule's name and bands: the file says how each point ran
+        from jaxengine.maps import STEP_BANDS
+
+        stored["step_deg"] = "by speed"
+        stored["step_bands"] = [list(b) for b in STEP_BANDS]
     header = {
         "seed": seed,
         "n_cycles": n_cycles,
         "engine": engine,
-        "options": {**options, "sensors": bool(sensors), "fields": store_fields},
+        "options": {**stored, "sensors": bool(sensors), "fields": store_fields},
         "meta": {
             "command": " ".join(["jaxengine", *sys.argv[1:]]),
             "map": str(map_file or ""),
@@ -286,6 +300,7 @@ def _store_fields(fields):
 def _run(spec, ops, writer, store, out, *, resume, n_cycles, seed, batch_size, sensors, options):
     """The pending batches under the bar, then the summary; ^C says how to resume."""
     from jaxengine import maps
+    from jaxengine.cli.compile_cache import program_dir
     from jaxengine.cli.simulate_run import print_summary, run_batches
 
     n_ops = writer.n_ops
@@ -307,6 +322,7 @@ def _run(spec, ops, writer, store, out, *, resume, n_cycles, seed, batch_size, s
             batch_size=batch_size,
             sensors=maps.DatasetSensors() if sensors else None,
             options=options,
+            program_dir=program_dir(),
         )
     except KeyboardInterrupt:
         done = int(writer.done.sum())

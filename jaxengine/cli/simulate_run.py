@@ -1,13 +1,51 @@
 """The batches of `jaxengine simulate` under a progress bar, and the summary table after them."""
 
+import json
 import os
 import time
 
 from jaxengine.cli.progress import progress_bar
 
 
-def run_batches(spec, ops, writer, pending, *, n_cycles, seed, batch_size, sensors, options):
-    """Simulate the `pending` operating points batch by batch, each written durably."""
+def _groups(ops, pending, options):
+    """`[(options, indices)]`: all pending points at `options`, or, without a `step_deg`, one
+    group per step of the speed rule (`je.maps.step_groups`)."""
+    import numpy as np
+
+    from jaxengine import maps
+
+    if "step_deg" in options:
+        return [(options, pending)]
+    speed = np.atleast_1d(np.asarray(ops.speed_rpm, float))
+    speed = np.broadcast_to(speed, (maps.n_points(ops),))[pending]
+    groups = maps.step_groups(speed, options.get("output_step_deg", 1.0))
+    return [({**options, "step_deg": step}, pending[idx]) for step, idx in groups.items()]
+
+
+def _timings(event: str) -> None:
+    """Append `{event, time}` to the file in JAXENGINE_TIMINGS (benchmarks/simulate_repeat.py
+    reads when the first batch was written)."""
+    path = os.environ.get("JAXENGINE_TIMINGS")
+    if path:
+        with open(path, "a") as f:
+            f.write(json.dumps({"event": event, "time": time.time()}) + "\n")
+
+
+def run_batches(
+    spec,
+    ops,
+    writer,
+    pending,
+    *,
+    n_cycles,
+    seed,
+    batch_size,
+    sensors,
+    options,
+    program_dir=None,
+):
+    """Simulate the `pending` operating points batch by batch, each written durably while the
+    next is computed; without a `step_deg` in `options`, each point at its speed's step."""
     from jaxengine import maps
 
     n_ops = writer.n_ops
@@ -15,21 +53,31 @@ def run_batches(spec, ops, writer, pending, *, n_cycles, seed, batch_size, senso
         "simulate", n_ops, unit="cycle", per_step=n_cycles, what="ops", done=n_ops - len(pending)
     ) as update:
         done = n_ops - len(pending)
-        for idx, res, sens in maps.iterate_batches(
-            spec,
-            ops,
-            n_cycles=n_cycles,
-            seed=seed,
-            batch_size=batch_size,
-            indices=pending,
-            sensors=sensors,
-            **options,
-        ):
-            writer.write(idx, res, sens)
-            done += len(idx)
-            update(done)
-            if os.environ.get("JAXENGINE_TEST_SLOW_BATCH"):  # the kill-and-resume test's window
-                time.sleep(float(os.environ["JAXENGINE_TEST_SLOW_BATCH"]))
+        for opts, todo in _groups(ops, pending, options):
+            for idx, res, sens in maps.iterate_batches(
+                spec,
+                ops,
+                n_cycles=n_cycles,
+                seed=seed,
+                batch_size=batch_size or maps.LANES * len(jax_devices()),
+                indices=todo,
+                sensors=sensors,
+                program_dir=program_dir,
+                **opts,
+            ):
+                writer.write(idx, res, sens)
+                done += len(idx)
+                update(done)
+                _timings("batch_written")
+                if os.environ.get("JAXENGINE_TEST_SLOW_BATCH"):  # the kill-and-resume window
+                    time.sleep(float(os.environ["JAXENGINE_TEST_SLOW_BATCH"]))
+    _timings("done")
+
+
+def jax_devices():
+    import jax
+
+    return jax.devices()
 
 
 def _summary_rows(path: str):

@@ -10,9 +10,12 @@
 """
 
 from ._batch import (
+    BUCKETS as BUCKETS,
     LANES as LANES,
     SENSOR_STREAM as SENSOR_STREAM,
+    dispatch_batch as dispatch_batch,
     iterate_batches as iterate_batches,
+    lane_width as lane_width,
     op_key as op_key,
     op_keys as op_keys,
     run as run,
@@ -26,6 +29,7 @@ from ._design import (
     n_points as n_points,
 )
 from ._mapfile import MapFile as MapFile, load_map as load_map, parse_map as parse_map
+from ._program import StoredProgram as StoredProgram
 from ._schedule import (
     hold as hold,
     ramp as ramp,
@@ -33,6 +37,7 @@ from ._schedule import (
     simulate_schedule as simulate_schedule,
 )
 from ._sensors import DatasetSensors as DatasetSensors
+from ._step_rule import STEP_BANDS as STEP_BANDS, step_for as step_for, step_groups as step_groups
 from ._targeting import (
     QUANTITIES as QUANTITIES,
     VARIABLES as VARIABLES,

@@ -18,11 +18,16 @@ from jaxengine.simulator import simulate
 from jaxengine.simulator.operating_point import OperatingPoint, check_operating_point
 
 from ._design import index as _take, n_points
+from ._program import StoredProgram
 
 
 SENSOR_STREAM = 0x53454E53  # "SENS": the sensors' key stream, apart from the simulator's
-# The compiled vmap width: wide enough to vectorise well, fixed so results never depend on it.
-LANES = 64
+# The widest compiled vmap (points per device): each of the ~170 kernels of a step then works on
+# enough points to outweigh its launch (64 lanes ran at a quarter of the benchmark's rate).
+LANES = 256
+# The vmap widths a batch is padded to (per device): a map of 7 points and one of 9 run the same
+# compiled program, and a small map does not pay for 256 lanes.
+BUCKETS = (16, 64, 256)
 Sensors = Callable[[Any, jax.Array], dict[str, Any]]
 
 
@@ -37,8 +42,7 @@ def op_keys(seed: int, indices) -> jax.Array:
     return jax.vmap(lambda i: op_key(seed, i))(idx)
 
 
-@eqx.filter_jit
-def _batch(
+def _batch_body(
     spec, ops, keys, n_cycles: int, options: dict, sensors: Sensors | None, mesh: Mesh | None
 ):
     def one(op, key):
@@ -66,6 +70,26 @@ def _batch(
     )(spec, ops, keys)
 
 
+_batch = eqx.filter_jit(_batch_body)
+
+
+def lane_width(n: int, lanes: int = LANES, n_devices: int = 1) -> int:
+    """The compiled vmap width per device for a batch of `n` points: the smallest of `BUCKETS`
+    that holds them (at most `lanes`; `lanes` itself when it is below or between the buckets).
+
+    !!! example
+        ```python
+        from jaxengine.maps import lane_width
+        lane_width(7), lane_width(9), lane_width(100), lane_width(5000)   # 16, 16, 256, 256
+        ```
+    """
+    per_device = -(-max(int(n), 1) // int(n_devices))
+    for b in BUCKETS:
+        if b >= per_device and b <= lanes:
+            return b
+    return int(lanes)
+
+
 def _pad(ops: OperatingPoint, indices: np.ndarray, size: int):
     n = len(indices)
     if n == size:
@@ -81,6 +105,81 @@ def _mesh(shard: bool | None) -> Mesh | None:
     return Mesh(np.array(jax.devices()), ("ops",))
 
 
+def _program(n_cycles, options, sensors, mesh, program_dir):
+    """The batch as a function of `(spec, ops, key_data)`: jitted, or kept in `program_dir`."""
+    if program_dir is None:
+        return lambda s, o, k: _batch(s, o, k, n_cycles, options, sensors, mesh)
+    static = ("batch", n_cycles, repr(sorted(options.items())), repr(sensors), mesh is not None)
+    cache = _PROGRAMS.setdefault((static, str(program_dir)), None)
+    if cache is None:
+        body = lambda s, o, k: _batch_body(
+            s, o, jax.random.wrap_key_data(k), n_cycles, options, sensors, mesh
+        )
+        cache = _PROGRAMS[(static, str(program_dir))] = StoredProgram(
+            body, static=static, folder=program_dir
+        )
+    return lambda s, o, k: cache(s, o, jax.random.key_data(k))
+
+
+_PROGRAMS: dict = {}
+
+
+def dispatch_batch(
+    spec,
+    ops: OperatingPoint,
+    *,
+    n_cycles: int,
+    seed: int,
+    indices=None,
+    sensors: Sensors | None = None,
+    shard: bool | None = None,
+    lanes: int = LANES,
+    program_dir=None,
+    **options,
+) -> Callable[[], tuple[Any, Any]]:
+    """Start `simulate_batch` and return a callable that waits for it and gives its result.
+
+    The computation runs while the caller does other work (writing the previous batch):
+    JAX dispatches asynchronously, and only the returned callable waits.
+    """
+    check_operating_point(ops)
+    n = n_points(ops)
+    indices = np.arange(n) if indices is None else np.asarray(indices)
+    if len(indices) != n:
+        raise ValueError(
+            f"indices has {len(indices)} entries but ops has {n} operating points; give one each."
+        )
+    if int(lanes) < 1:
+        raise ValueError(f"lanes must be >= 1, got {lanes}.")
+    mesh = _mesh(shard)
+    n_dev = mesh.size if mesh is not None else 1
+    width = lane_width(n, int(lanes), n_dev) * n_dev
+    size = -(-n // width) * width
+    ops_p, idx_p = _pad(jax.tree.map(jnp.atleast_1d, ops), indices, size)
+    run = _program(int(n_cycles), dict(options), sensors, mesh, program_dir)
+    parts = []
+    for start in range(0, size, width):
+        sub = _take(ops_p, slice(start, start + width))
+        keys = op_keys(seed, idx_p[start : start + width])
+        if mesh is not None:
+            sub, keys = jax.device_put((sub, keys), NamedSharding(mesh, PartitionSpec("ops")))
+        parts.append(run(spec, sub, keys))
+
+    def result():
+        if len(parts) == 1:
+            res, out = parts[0]
+        else:
+            res, out = jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *parts)
+        if size != n:  # the padding (copies of the last point) is dropped before anyone sees it
+            res, out = jax.tree.map(lambda x: x[:n], (res, out))
+        finish = getattr(sensors, "finish", None)
+        if finish is not None:
+            out = finish(res, jax.device_get(out))
+        return res, out
+
+    return result
+
+
 def simulate_batch(
     spec,
     ops: OperatingPoint,
@@ -91,15 +190,15 @@ def simulate_batch(
     sensors: Sensors | None = None,
     shard: bool | None = None,
     lanes: int = LANES,
+    program_dir=None,
     **options,
 ):
     """Simulate a batch of operating points, keys from `(seed, index)`.
 
-    The points run `lanes` at a time (per device) through one compiled `jax.vmap`, the batch padded
-    to a multiple of that width. Every point is thus computed by the same executable, in a lane of
-    the same width, whatever the batch size: float32 results are then the same to the bit for batch
-    sizes 1, 7 or 64 (a vmap of another width may round differently, and the engine's feedback
-    loops amplify that over a run).
+    The points run through one compiled `jax.vmap` whose width is a bucket (`lane_width`: 16,
+    64 or 256 points per device), the batch padded with copies of its last point that are
+    dropped before returning; batches of 7 and 9 points thus run the same program. A point's key
+    depends only on its index, so its result does not depend on the batch it ran in.
 
     **Arguments:**
     - `spec`, `ops`: the engine and an `OperatingPoint` batch.
@@ -110,8 +209,10 @@ def simulate_batch(
       has a `finish(batch_result, outputs)` method, that runs on the host after each batch
       (`je.maps.DatasetSensors` is the dataset default).
     - `shard`: split each call over all devices with `jax.sharding` (default: when there are
-      several), `lanes` points per device.
-    - `lanes`: the compiled vmap width (default `LANES` = 64).
+      several), up to `lanes` points per device.
+    - `lanes`: the widest compiled vmap per device (default `LANES` = 256).
+    - `program_dir`: a folder that keeps the traced program between runs (`StoredProgram`):
+      a repeat run of the same shapes skips tracing. None (default): traced in every process.
 
     **Returns:** `(result, sensor_outputs)`, each with a leading `[len(ops)]` axis.
 
@@ -124,36 +225,18 @@ def simulate_batch(
         res.imep_pa.shape   # (4, 2, 4): points, cycles, cylinders
         ```
     """
-    check_operating_point(ops)
-    n = n_points(ops)
-    indices = np.arange(n) if indices is None else np.asarray(indices)
-    if len(indices) != n:
-        raise ValueError(
-            f"indices has {len(indices)} entries but ops has {n} operating points; give one each."
-        )
-    if int(lanes) < 1:
-        raise ValueError(f"lanes must be >= 1, got {lanes}.")
-    mesh = _mesh(shard)
-    width = int(lanes) * (mesh.size if mesh is not None else 1)
-    size = -(-n // width) * width
-    ops_p, idx_p = _pad(jax.tree.map(jnp.atleast_1d, ops), indices, size)
-    parts = []
-    for start in range(0, size, width):
-        sub = _take(ops_p, slice(start, start + width))
-        keys = op_keys(seed, idx_p[start : start + width])
-        if mesh is not None:
-            sub, keys = jax.device_put((sub, keys), NamedSharding(mesh, PartitionSpec("ops")))
-        parts.append(_batch(spec, sub, keys, int(n_cycles), dict(options), sensors, mesh))
-    if len(parts) == 1:
-        res, out = parts[0]
-    else:
-        res, out = jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *parts)
-    if size != n:
-        res, out = jax.tree.map(lambda x: x[:n], (res, out))
-    finish = getattr(sensors, "finish", None)
-    if finish is not None:
-        out = finish(res, jax.device_get(out))
-    return res, out
+    return dispatch_batch(
+        spec,
+        ops,
+        n_cycles=n_cycles,
+        seed=seed,
+        indices=indices,
+        sensors=sensors,
+        shard=shard,
+        lanes=lanes,
+        program_dir=program_dir,
+        **options,
+    )()
 
 
 def iterate_batches(
@@ -171,7 +254,9 @@ def iterate_batches(
     """Yield `(indices, result, sensor_outputs)` batch by batch over the operating points `indices`.
 
     `indices` (default all) are the points still to run, e.g. `DatasetWriter.pending()`. Batches
-    are what is written at a time; they run through the one compiled `simulate_batch` width.
+    are what is written at a time. The next batch is started before one is yielded, so writing
+    it overlaps computing the next. `options` go to `simulate_batch` (`lanes=`, `program_dir=`,
+    `step_deg=`, ...).
 
     !!! example
         ```python
@@ -184,22 +269,22 @@ def iterate_batches(
         raise ValueError(f"batch_size must be >= 1, got {batch_size}.")
     n = n_points(ops)
     todo = np.arange(n) if indices is None else np.sort(np.asarray(indices, int))
-    check_operating_point(_take(jax.tree.map(jnp.atleast_1d, ops), todo))
+    all_ops = jax.tree.map(jnp.atleast_1d, ops)
+    check_operating_point(_take(all_ops, todo))
     bs = min(int(batch_size), max(len(todo), 1))
-    for start in range(0, len(todo), bs):
-        idx = todo[start : start + bs]
-        sub = _take(jax.tree.map(jnp.atleast_1d, ops), idx)
-        res, out = simulate_batch(
-            spec,
-            sub,
-            n_cycles=n_cycles,
-            seed=seed,
-            indices=idx,
-            sensors=sensors,
-            shard=shard,
-            **options,
-        )
+    chunks = [todo[start : start + bs] for start in range(0, len(todo), bs)]
+
+    def start(idx):
+        sub = _take(all_ops, idx)
+        kw = dict(n_cycles=n_cycles, seed=seed, indices=idx, sensors=sensors, shard=shard)
+        return dispatch_batch(spec, sub, **kw, **options)
+
+    pending = start(chunks[0]) if chunks else None
+    for k, idx in enumerate(chunks):
+        following = start(chunks[k + 1]) if k + 1 < len(chunks) else None
+        res, out = pending()  # type: ignore[misc]
         yield idx, res, out
+        pending = following
 
 
 def run(
