@@ -62,7 +62,9 @@ def enable_compile_cache() -> Path | None:
 
 def program_dir() -> Path | None:
     """The folder `jaxengine simulate` keeps its traced batch programs in (`je.maps.StoredProgram`):
-    `programs/` in the compilation cache's folder; None with the cache off.
+    `programs/` in the compilation cache's folder; None with the cache off, or with
+    `JAXENGINE_NO_PROGRAM_CACHE` set (compiled programs are still cached: the benchmark's
+    comparison).
 
     !!! example
         ```python
@@ -71,4 +73,6 @@ def program_dir() -> Path | None:
         ```
     """
     folder = enable_compile_cache()
-    return None if folder is None else folder / "programs"
+    if folder is None or os.environ.get("JAXENGINE_NO_PROGRAM_CACHE", "").strip() not in ("", "0"):
+        return None
+    return folder / "programs"

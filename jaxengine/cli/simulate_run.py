@@ -22,13 +22,13 @@ def _groups(ops, pending, options):
     return [({**options, "step_deg": step}, pending[idx]) for step, idx in groups.items()]
 
 
-def _timings(event: str) -> None:
-    """Append `{event, time}` to the file in JAXENGINE_TIMINGS (benchmarks/simulate_repeat.py
-    reads when the first batch was written)."""
+def _timings(event: str, **values) -> None:
+    """Append `{event, time, **values}` (time: s since the epoch) to the file named by
+    JAXENGINE_TIMINGS: when batches were written, read by the benchmarks."""
     path = os.environ.get("JAXENGINE_TIMINGS")
     if path:
         with open(path, "a") as f:
-            f.write(json.dumps({"event": event, "time": time.time()}) + "\n")
+            f.write(json.dumps({"event": event, "time": time.time(), **values}) + "\n")
 
 
 def run_batches(
@@ -65,10 +65,11 @@ def run_batches(
                 program_dir=program_dir,
                 **opts,
             ):
+                t = time.perf_counter()
                 writer.write(idx, res, sens)
+                _timings("batch_written", points=len(idx), write_s=time.perf_counter() - t)
                 done += len(idx)
                 update(done)
-                _timings("batch_written")
                 if os.environ.get("JAXENGINE_TEST_SLOW_BATCH"):  # the kill-and-resume window
                     time.sleep(float(os.environ["JAXENGINE_TEST_SLOW_BATCH"]))
     _timings("done")

@@ -25,9 +25,9 @@ SENSOR_STREAM = 0x53454E53  # "SENS": the sensors' key stream, apart from the si
 # The widest compiled vmap (points per device): each of the ~170 kernels of a step then works on
 # enough points to outweigh its launch (64 lanes ran at a quarter of the benchmark's rate).
 LANES = 256
-# The vmap widths a batch is padded to (per device): a map of 7 points and one of 9 run the same
-# compiled program, and a small map does not pay for 256 lanes.
-BUCKETS = (16, 64, 256)
+# The vmap widths a chunk is padded to (per device): a map of 7 points and one of 9 run the same
+# compiled program, and a small map or a batch's remainder does not pay for 256 lanes.
+BUCKETS = (16, 32, 64, 128, 256)
 Sensors = Callable[[Any, jax.Array], dict[str, Any]]
 
 
@@ -80,7 +80,7 @@ def lane_width(n: int, lanes: int = LANES, n_devices: int = 1) -> int:
     !!! example
         ```python
         from jaxengine.maps import lane_width
-        lane_width(7), lane_width(9), lane_width(100), lane_width(5000)   # 16, 16, 256, 256
+        lane_width(7), lane_width(9), lane_width(100), lane_width(5000)   # 16, 16, 128, 256
         ```
     """
     per_device = -(-max(int(n), 1) // int(n_devices))
@@ -153,25 +153,29 @@ def dispatch_batch(
         raise ValueError(f"lanes must be >= 1, got {lanes}.")
     mesh = _mesh(shard)
     n_dev = mesh.size if mesh is not None else 1
-    width = lane_width(n, int(lanes), n_dev) * n_dev
-    size = -(-n // width) * width
-    ops_p, idx_p = _pad(jax.tree.map(jnp.atleast_1d, ops), indices, size)
+    all_ops = jax.tree.map(jnp.atleast_1d, ops)
     run = _program(int(n_cycles), dict(options), sensors, mesh, program_dir)
-    parts = []
-    for start in range(0, size, width):
-        sub = _take(ops_p, slice(start, start + width))
-        keys = op_keys(seed, idx_p[start : start + width])
+    parts, start = [], 0
+    while start < n:
+        # Full-width chunks, then the rest in the smallest bucket that holds it.
+        width = lane_width(n - start, int(lanes), n_dev) * n_dev
+        take = min(width, n - start)
+        sub, idx = _pad(_take(all_ops, slice(start, start + take)), indices[start:][:take], width)
+        keys = op_keys(seed, idx)
         if mesh is not None:
             sub, keys = jax.device_put((sub, keys), NamedSharding(mesh, PartitionSpec("ops")))
-        parts.append(run(spec, sub, keys))
+        parts.append((take, run(spec, sub, keys)))
+        start += take
 
     def result():
-        if len(parts) == 1:
-            res, out = parts[0]
+        # The padding (copies of a chunk's last point) is dropped before anyone sees it.
+        trimmed = [jax.tree.map(lambda x, k=k: x[:k], p) for k, p in parts]
+        if len(trimmed) == 1:
+            res, out = trimmed[0]
         else:
-            res, out = jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *parts)
-        if size != n:  # the padding (copies of the last point) is dropped before anyone sees it
-            res, out = jax.tree.map(lambda x: x[:n], (res, out))
+            res, out = jax.tree.map(
+                lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *trimmed
+            )
         finish = getattr(sensors, "finish", None)
         if finish is not None:
             out = finish(res, jax.device_get(out))
@@ -195,10 +199,10 @@ def simulate_batch(
 ):
     """Simulate a batch of operating points, keys from `(seed, index)`.
 
-    The points run through one compiled `jax.vmap` whose width is a bucket (`lane_width`: 16,
-    64 or 256 points per device), the batch padded with copies of its last point that are
-    dropped before returning; batches of 7 and 9 points thus run the same program. A point's key
-    depends only on its index, so its result does not depend on the batch it ran in.
+    The points run in chunks of `lanes` per device, the rest in the smallest bucket that holds
+    it (`lane_width`: 16, 32, 64, 128 or 256 per device), each chunk padded with copies of its
+    last point that are dropped before returning; batches of 7 and 9 points thus run one
+    program. A point's key depends only on its index, so its draws do not depend on the batch.
 
     **Arguments:**
     - `spec`, `ops`: the engine and an `OperatingPoint` batch.

@@ -12,10 +12,11 @@ from jaxengine import maps
 
 def test_lane_width_buckets():
     assert [maps.lane_width(n) for n in (1, 7, 9, 16, 17, 64, 65, 256, 5000)] == [
-        16, 16, 16, 16, 64, 64, 256, 256, 256,
+        16, 16, 16, 16, 32, 64, 128, 256, 256,
     ]  # fmt: skip
     assert maps.lane_width(9, n_devices=2) == 16  # 5 per device
-    assert maps.lane_width(40, lanes=32) == 32  # a lane cap between buckets is used as it is
+    assert maps.lane_width(40, lanes=32) == 32  # at most the cap
+    assert maps.lane_width(40, lanes=48) == 48  # a cap between buckets is used as it is
     assert maps.lane_width(3, lanes=8) == 8  # below the smallest bucket: the cap
 
 
