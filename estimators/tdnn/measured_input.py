@@ -33,6 +33,9 @@ def measured_speed(
     edge times and (pitch-corrected, unwrapped) tooth angles."""
     t = np.asarray(result.tooth_time_s, np.float64)
     a = np.asarray(result.tooth_angle_deg, np.float64)
+    # a batch pads the teeth with NaN: a cycle average would carry its speed into them
+    keep = np.isfinite(t) & np.isfinite(a)
+    t, a = t[keep], a[keep]
     speed = np.r_[np.nan, np.deg2rad(np.diff(a)) / np.diff(t)]
     return uniform_speed(
         t,

@@ -63,7 +63,8 @@ def _register() -> None:
 
     app.command("import")(import_files)
 
-    from jaxengine.cli.tdnn import predict_tdnn, train_tdnn
+    from jaxengine.cli.tdnn import train_tdnn
+    from jaxengine.cli.tdnn_predict import predict_tdnn
 
     train_app.command("tdnn")(train_tdnn)
     predict_app.command("tdnn")(predict_tdnn)

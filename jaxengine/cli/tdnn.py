@@ -1,15 +1,18 @@
 """CLI verbs `jaxengine train tdnn` and `jaxengine predict tdnn`.
 
 Data files: a jaxengine dataset (`jaxengine simulate`: tooth edge times + simulated pressure, run
-through the paper's pipeline) or a record file of uniform-time signals: HDF5 with `speed`
-[n_records, n] (rad/s), `pressure` [n_records, n] (Pa) and the attribute `rate_hz` (the network
-rate, e.g. 10240; optional `start_s`).
+through the paper's pipeline), imported real records (`jaxengine import`: tooth edge times and
+the calibrated pressure of each record's valid cycles, `tdnn_records`) or a record file of
+uniform-time signals: HDF5 with `speed` [n_records, n] (rad/s), `pressure` [n_records, n] (Pa)
+and the attribute `rate_hz` (the network rate, e.g. 10240; optional `start_s`).
 
 !!! example
     ```bash
     jaxengine train tdnn --data train.h5 --out tdnn.eqx --delays 1000
-    jaxengine predict tdnn --model tdnn.eqx --data test.h5 --out pred.h5
+    jaxengine train tdnn --data rec.h5 --data rec2.h5 --out tdnn.eqx --reference mean
     ```
+
+`predict tdnn` is in `tdnn_predict`.
 """
 
 from __future__ import annotations
@@ -112,24 +115,27 @@ def read_records(
 AUTO_ALPHAS = (1.0, 1.0 / 16, 1.0 / 64, 0.0)
 
 
-def read_all(paths, **kw):
-    """The records of every file, in order, and each record's nominal operating point (a
-    dataset's speed, intake pressure and spark advance; a record file's records each their own)."""
+def read_all(paths, reference: str = "none", **kw):
+    """The records of every file, in order, each record's nominal operating point (a dataset's
+    speed, intake pressure and spark advance; a record file's and an imported record's each
+    their own), and {"reference": the reference cycle or None, "layout": the imported records'}."""
     import jaxengine as je
+    from jaxengine.cli.tdnn_records import measured_training
 
+    measured, ref, layout = measured_training(paths, reference=reference, **kw)
     recs, points = [], []
     for path in paths:
-        r = read_records(path, **kw)
+        r = measured[path] if path in measured else read_records(path, **kw)
         check_finite(path, r, kw["rate_hz"])
         recs += r
-        if _is_record_file(path):
+        if is_record_file(path) or path in measured:
             points += [(str(path), i) for i in range(len(r))]
         else:
             o = je.io.load(path).ops
             n = len(r)
             cols = [np.broadcast_to(np.asarray(getattr(o, k), float), (n,)) for k in _OPS]
             points += [tuple(round(float(c[i]), 4) for c in cols) for i in range(n)]
-    return recs, points
+    return recs, points, {"reference": ref, "layout": layout}
 
 
 _OPS = ("speed_rpm", "intake_pressure_bar", "spark_advance_deg")
@@ -142,7 +148,7 @@ def check_same_layout(paths) -> None:
 
     first, seen = None, {}
     for path in paths:
-        if _is_record_file(path):
+        if is_record_file(path):
             continue
         lay = jio.read_layout(path)
         if first is None:
@@ -177,7 +183,7 @@ def _parse_alpha(text: str):
     return a
 
 
-def _is_record_file(path: Path) -> bool:
+def is_record_file(path: Path) -> bool:
     import h5py
 
     try:
@@ -205,6 +211,11 @@ def train_tdnn(
     val_fraction: float = typer.Option(0.1, help="last fraction of each record for validation."),
     rate: float = typer.Option(10240.0, help="network sample rate, Hz (acquisition / 5)."),
     cylinder: int = typer.Option(0, help="cylinder whose pressure is the target (0-based)."),
+    reference: str = typer.Option(
+        "none",
+        help="none, or mean: the network learns each cycle's deviation from the mean cycle of "
+        "the training records (B0; imported records only; binds the model to their grid).",
+    ),
     cycle_alpha: str = typer.Option(
         "auto",
         help="weight of the newest cycle in the per-tooth speed average (1: raw speed, the "
@@ -243,18 +254,13 @@ def train_tdnn(
             if not path.exists():
                 raise ValueError(f"--data {path}: no such file.")
         check_same_layout(data)
-        recs, points = read_all(data, rate_hz=rate, decimation=5, cylinder=cylinder)
+        kw = dict(rate_hz=rate, decimation=5, cylinder=cylinder)
+        recs, points, extra = read_all(data, reference, **kw)
         if alpha is None:  # auto: least squares at K for each conditioning, best on validation
-            is_dataset = not any(_is_record_file(p) for p in data)
+            is_dataset = not any(is_record_file(p) for p in data)
             alpha, best, chosen = 1.0, -np.inf, recs
             for a in AUTO_ALPHAS if is_dataset else (1.0,):
-                r = (
-                    recs
-                    if a == 1.0
-                    else read_all(
-                        data, rate_hz=rate, decimation=5, cylinder=cylinder, cycle_alpha=a
-                    )[0]
-                )
+                r = recs if a == 1.0 else read_all(data, reference, cycle_alpha=a, **kw)[0]
                 lv = _split(r, val_fraction)
                 _, inf = fit.fit_tdnn(lv[0], delays, val_records=lv[1], steps=0, rate_hz=rate)
                 typer.echo(f"cycle_alpha {a:g}: validation R2 {inf.val_r2:.4f}", err=True)
@@ -262,9 +268,7 @@ def train_tdnn(
                     alpha, best, chosen = a, inf.val_r2, r
             recs = chosen
         elif alpha < 1.0:
-            recs = read_all(data, rate_hz=rate, decimation=5, cylinder=cylinder, cycle_alpha=alpha)[
-                0
-            ]
+            recs = read_all(data, reference, cycle_alpha=alpha, **kw)[0]
         learn, val = _split(recs, val_fraction)
         typer.echo(
             f"{len(recs)} record(s), {sum(r[0].size for r in recs) / rate:.1f} s at {rate:g} Hz; "
@@ -313,75 +317,9 @@ def train_tdnn(
         typer.echo(f"warning: {msg}; --strict refuses such a model", err=True)
     meta = {"data": [str(p) for p in data], "val_r2": info.val_r2, "ridge": info.ridge}
     meta.update(kept=info.kept, val_r2_baselines={"B0": scores["B0"], "B1": scores["B1"]})
-    save_tdnn(out, model, meta=meta, trained_for=data[0])
-    typer.echo(f"wrote {out}")
-
-
-def predict_tdnn(
-    model_path: Path = typer.Option(..., "--model", help="model file from `train tdnn`."),
-    data: Path = typer.Option(..., "--data", help="data (.h5 dataset or record file)."),
-    out: Path = typer.Option(..., "--out", help="HDF5 file for pressure_true / pressure_pred."),
-    cylinder: int = typer.Option(0, help="cylinder whose pressure is compared (0-based)."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out."),
-):
-    """Predict cylinder pressure with a trained TDNN; write it beside the true pressure.
-
-    The output holds `pressure_true` and `pressure_pred` [n_records, n] (Pa, NaN-padded to the
-    longest record) on the grid `time_s` [n_records, n] (s from the record start), and `r2`.
-
-    Example: `jaxengine predict tdnn --model tdnn.eqx --data test.h5 --out pred.h5`
-    """
-    import h5py
-    import jax.numpy as jnp
-
-    from estimators.metrics import r2
-    from estimators.tdnn.model_file import check_trained_for, load_tdnn
-
-    try:
-        check_output(out, overwrite)
-        model = load_tdnn(model_path)
-        check_trained_for(model_path, data)
-        recs = read_records(
-            data,
-            rate_hz=model.rate_hz,
-            decimation=model.decimation,
-            cylinder=cylinder,
-            cycle_alpha=model.cycle_alpha,
-        )
-        rows = []
-        for i, (x, y, t0) in enumerate(recs):
-            if x.size < model.n_delays:
-                raise ValueError(
-                    f"{data}: record {i} has {x.size} samples, shorter than the model's delay "
-                    f"window K = {model.n_delays}: give longer records."
-                )
-            p = np.asarray(model(jnp.asarray(x)))
-            o = model.offset
-            t = t0 + (o + np.arange(p.size)) / model.rate_hz
-            rows.append((y[o : o + p.size], p, t))
-    except ValueError as e:
-        _fail(str(e))
-    except IndexError as e:  # a layout the checks above did not foresee: still one line
-        _fail(f"{data}: does not fit the model {model_path} ({e})")
-    n = max(r[1].size for r in rows)
-
-    def pad(k):
-        a = np.full((len(rows), n), np.nan)
-        for i, r in enumerate(rows):
-            a[i, : r[k].size] = r[k]
-        return a
-
-    scores = np.array([float(r2(jnp.asarray(r[0]), jnp.asarray(r[1]))) for r in rows])
-    with h5py.File(out, "w") as f:
-        f.attrs["format"] = "jaxengine-prediction"
-        f.attrs["model"] = str(model_path)
-        f.attrs["rate_hz"] = model.rate_hz
-        for name, k, unit in (
-            ("pressure_true", 0, "Pa"),
-            ("pressure_pred", 1, "Pa"),
-            ("time_s", 2, "s"),
-        ):
-            f.create_dataset(name, data=pad(k)).attrs["unit"] = unit
-        f.create_dataset("r2", data=scores)
-    typer.echo(f"R2 per record: {', '.join(f'{s:.4f}' for s in scores)}", err=True)
+    trained_for = extra["layout"] or data[0]
+    if extra["reference"] is not None:  # predict adds it back: the same cycle on the same grid
+        meta["reference_cycle_pa"] = [float(v) for v in extra["reference"]]
+        trained_for = {**extra["layout"], "reference_cycle": reference}
+    save_tdnn(out, model, meta=meta, trained_for=trained_for)
     typer.echo(f"wrote {out}")

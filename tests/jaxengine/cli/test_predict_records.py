@@ -1,0 +1,147 @@
+"""`train tdnn` / `predict tdnn` on imported real records: the per-cycle file on the crank-angle
+grid, the layout-mismatch errors and records whose TDC or gain was not calibrated."""
+
+import json
+
+import equinox as eqx
+import h5py
+import numpy as np
+import pytest
+from measured_records import measured_dataset, save
+from typer.testing import CliRunner
+
+import jaxengine as je
+from jaxengine.cli import app
+
+
+def _cli(*args):
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+def _error(r, *match):
+    assert r.exit_code == 1, r.output
+    last = r.output.strip().splitlines()[-1]
+    assert last.startswith("error: ") and all(m in last for m in match), r.output
+
+
+@pytest.fixture(scope="module")
+def records(tmp_path_factory):
+    d = tmp_path_factory.mktemp("records")
+    a, b = save(d / "a.h5", seed=0), save(d / "b.h5", n_records=1, seed=3)
+    model = d / "tdnn.eqx"
+    # the speed follows the pressure 20 deg (1.1 ms) late: the network looks 16 samples ahead
+    train = [
+        "train",
+        "tdnn",
+        "--delays",
+        "64",
+        "--lead",
+        "16",
+        "--steps",
+        "0",
+        "--cycle-alpha",
+        "1",
+    ]
+    r = _cli(*train, "--data", a, "--data", b, "--out", model)
+    assert r.exit_code == 0, r.output
+    assert "3 record(s)" in r.output  # both files, every record's one stretch
+    on_mean = d / "tdnn_mean.eqx"
+    r = _cli(*train, "--data", a, "--out", on_mean, "--reference", "mean")
+    assert r.exit_code == 0, r.output
+    return d, a, b, model, on_mean
+
+
+def test_predict_writes_every_cycle_on_the_crank_angle_grid(records, tmp_path):
+    d, a, b, model, _ = records
+    out = tmp_path / "pred.h5"
+    r = _cli("predict", "tdnn", "--model", model, "--data", a, "--data", b, "--out", out)
+    assert r.exit_code == 0, r.output
+    ds = je.io.load(a)
+    with h5py.File(out) as f:
+        th = f["crank_angle_deg"][...]
+        true, pred = f["pressure_true"][...], f["pressure_pred"][...]
+        valid = f["cycle_valid"][...].astype(bool)
+        reason = f["invalid_reason"][...]
+        rec = f["record"][...]
+        names = json.loads(f.attrs["records"])
+        keys = [str(k) for k in f.keys()]
+        per_cycle = {
+            k: f[k][...] for k in keys if k.endswith(("_true", "_pred")) and f[k].ndim == 1
+        }
+        assert f["pmax_true"].attrs["unit"] == "Pa" and f.attrs["unit_true"] == "Pa"
+    np.testing.assert_array_equal(th, np.asarray(ds.result.crank_angle_deg)[0])
+    assert true.shape == pred.shape == (36, th.size) and len(names) == 3
+    assert rec.tolist() == [0] * 12 + [1] * 12 + [2] * 12 and "run1.txt" in names[1]
+    np.testing.assert_array_equal(true[:12], np.asarray(ds.result.pressure)[0, :, 0])
+    assert set(per_cycle) == {
+        f"{k}_{s}" for k in ("pmax", "pmax_deg", "imep", "mfb50") for s in ("true", "pred")
+    }
+    assert all(v.shape == (36,) for v in per_cycle.values())
+    # the first cycle of each record precedes the network's delay window: no estimate
+    assert not valid[[0, 12, 24]].any() and (reason[[0, 12, 24]] == 3).all()
+    assert valid.sum() >= 27
+    # the labels of the measured trace, against the trace itself
+    np.testing.assert_allclose(per_cycle["pmax_true"], true.max(axis=1), rtol=2e-3)
+    vol = np.asarray(ds.result.volume)[0, 0]
+    work = np.sum(0.5 * (true[:, 1:] + true[:, :-1]) * np.diff(vol), axis=1)
+    np.testing.assert_allclose(per_cycle["imep_true"], work / np.ptp(vol), rtol=0.02)
+    # the speed tells the pressure: the estimate follows the measured cycles
+    t, p = true[valid], pred[valid]
+    assert 1.0 - np.sum((t - p) ** 2) / np.sum((t - t.mean()) ** 2) > 0.99
+    err = lambda k: np.median(np.abs(per_cycle[f"{k}_pred"] - per_cycle[f"{k}_true"])[valid])
+    assert err("pmax") < 1e5 and err("pmax_deg") < 1.0 and err("mfb50") < 1.0
+
+
+def test_a_model_refuses_another_recording_rate_and_grid(records, tmp_path):
+    d, _, _, model, on_mean = records
+    out = tmp_path / "p.h5"
+    slow = save(tmp_path / "slow.h5", rate_hz=50e3)
+    r = _cli("predict", "tdnn", "--model", model, "--data", slow, "--out", out)
+    _error(r, "recording_rate_hz 100000", "has recording_rate_hz 50000", str(model))
+    fine = save(tmp_path / "fine.h5", step_deg=0.5)
+    r = _cli("predict", "tdnn", "--model", on_mean, "--data", fine, "--out", out)
+    _error(r, "crank_step_deg 1", "has crank_step_deg 0.5")
+    # a model without a reference cycle reads any grid, a model with one on its own grid
+    assert _cli("predict", "tdnn", "--model", model, "--data", fine, "--out", out).exit_code == 0
+    r = _cli(
+        "predict", "tdnn", "--model", on_mean, "--data", d / "a.h5", "--out", out, "--overwrite"
+    )
+    assert r.exit_code == 0, r.output
+    with h5py.File(out) as f:
+        valid = f["cycle_valid"][...].astype(bool)
+        err = np.abs(f["pmax_pred"][...] - f["pmax_true"][...])[valid]
+    assert np.median(err) < 1e5
+    r = _cli("train", "tdnn", "--data", d / "a.h5", "--data", slow, "--out", tmp_path / "m.eqx")
+    _error(r, "recording_rate_hz", str(slow))
+
+
+def _uncalibrated(path):
+    ds = measured_dataset(seed=5)
+    cal = eqx.tree_at(
+        lambda c: c.pressure_gain_pa_per_v, ds.sensors["calibration"], np.array([2.6e6, np.nan])
+    )
+    sensors = {"calibration": cal}
+    je.io.save(
+        path,
+        je.io.Dataset(ops=ds.ops, result=ds.result, sensors=sensors, spec=ds.spec, meta=ds.meta),
+    )
+    return path, ds
+
+
+def test_records_not_calibrated_are_refused_unless_uncalibrated(records, tmp_path):
+    _, _, _, model, _ = records
+    bad, ds = _uncalibrated(tmp_path / "bad.h5")
+    out = tmp_path / "p.h5"
+    r = _cli("predict", "tdnn", "--model", model, "--data", bad, "--out", out)
+    _error(r, "record 1 (run1.txt)", "gain not calibrated", "--uncalibrated")
+    assert not out.exists()
+    r = _cli("train", "tdnn", "--data", bad, "--out", tmp_path / "m.eqx")
+    _error(r, "record 1 (run1.txt)", "gain not calibrated")
+    r = _cli("predict", "tdnn", "--model", model, "--data", bad, "--out", out, "--uncalibrated")
+    assert r.exit_code == 0 and "uncalibrated" in r.output, r.output
+    with h5py.File(out) as f:
+        assert f.attrs["unit_true"] == "V" and f["pressure_true"].attrs["unit"] == "V"
+        assert f["pmax_true"].attrs["unit"] == "V" and f["pmax_pred"].attrs["unit"] == "Pa"
+        volts = np.asarray(ds.result.pressure_voltage)[:, :, 0].reshape(-1, 720)
+        np.testing.assert_array_equal(f["pressure_true"][...], volts)
+        assert np.isnan(f["mfb50_true"][...]).all()  # the offset is not known
