@@ -245,11 +245,20 @@ def main():
     import h5py
     import numpy as np
 
+    import jaxengine.io as jio
+
+    back = jio.load(str(h5), ops=[n_ops - 1])
+    assert back.result.pressure.shape == (1, n_cycles, 4, 720)
     with h5py.File(h5) as f:
-        ops = {k: f["ops"][k][:] for k in f["ops"]}
-        stored = sorted(f["result"].keys())
-        sensors = sorted(f["sensors"]["wheel"].keys()) if "sensors" in f else []
-        assert f["result"]["pressure"].shape == (n_ops, n_cycles, 4, 720)
+
+        def group(name: str) -> h5py.Group:
+            g = f[name]
+            assert isinstance(g, h5py.Group), name
+            return g
+
+        ops = {k: np.asarray(group("ops")[k]) for k in group("ops")}
+        stored = sorted(group("result"))
+        sensors = sorted(group("sensors/wheel")) if "sensors/wheel" in f else []
     np.savez(tmp / "ops.npz", **ops)
     ref = reference(tmp / "ops.npz", n_cycles, args.devices)
     print("reference", ref, flush=True)

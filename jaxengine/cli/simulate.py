@@ -68,8 +68,8 @@ def simulate(
     batch_size: int = typer.Option(
         None,
         min=1,
-        help="Operating points per batch, durable after each (default: 256 per device, the "
-        "widest compiled vmap; smaller maps run in lanes of 16 or 64).",
+        help="Operating points per batch, durable after each (default: 12,800 cycles' worth, "
+        "16 to 256 per device; the next batch computes while one is written).",
     ),
     map_file: Path = typer.Option(
         None,

@@ -59,7 +59,7 @@ def run_batches(
                 ops,
                 n_cycles=n_cycles,
                 seed=seed,
-                batch_size=batch_size or maps.LANES * len(jax_devices()),
+                batch_size=batch_size or default_batch_size(n_cycles, len(jax_devices())),
                 indices=todo,
                 sensors=sensors,
                 program_dir=program_dir,
@@ -79,6 +79,27 @@ def jax_devices():
     import jax
 
     return jax.devices()
+
+
+# Recorded cycles a batch holds: every result field of dmb-i4 is ~90 kB a cycle, so ~1.2 GB a
+# batch, two in flight (one written while the next computes).
+BATCH_CYCLES = 12_800
+
+
+def default_batch_size(n_cycles: int, n_devices: int) -> int:
+    """Points per batch without --batch-size: `BATCH_CYCLES` cycles' worth, 16 to 256 a device.
+
+    !!! example
+        ```python
+        from jaxengine.cli.simulate_run import default_batch_size
+        default_batch_size(50, 2), default_batch_size(100, 2), default_batch_size(20, 2)
+        # (256, 128, 512)
+        ```
+    """
+    from jaxengine import maps
+
+    per_device = BATCH_CYCLES // max(int(n_cycles), 1) // n_devices
+    return max(16, min(maps.LANES, per_device)) * n_devices
 
 
 def _summary_rows(path: str):

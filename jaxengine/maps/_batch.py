@@ -23,7 +23,8 @@ from ._program import StoredProgram
 
 SENSOR_STREAM = 0x53454E53  # "SENS": the sensors' key stream, apart from the simulator's
 # The widest compiled vmap (points per device): each of the ~170 kernels of a step then works on
-# enough points to outweigh its launch (64 lanes ran at a quarter of the benchmark's rate).
+# more points per launch (benchmarks/simulate_throughput.py: 25 points a device 1,400 cycles/s,
+# 250 points 2,500 cycles/s at 2000 rpm).
 LANES = 256
 # The vmap widths a chunk is padded to (per device): a map of 7 points and one of 9 run the same
 # compiled program, and a small map or a batch's remainder does not pay for 256 lanes.
