@@ -303,16 +303,18 @@ def main():
             print(cname, sname, results[f"{cname}/{sname}"]["pooled"], flush=True)
     out["held_out"] = results
     out["held_out_transients"] = [t.name for t in held]
+    stem = "closed_loop_quick" if args.quick else "closed_loop"
+    save = lambda: (HERE / "results" / f"{stem}.json").write_text(json.dumps(out, indent=1))
+    figure(batches, held, HERE / "results" / f"{stem}.png")
+    save()  # the loop figures are kept if a later section fails
     out["mbt_moved"] = mbt_run(spec, smap, tuned, sensors["pressure"], args.quick)
     print("mbt", out["mbt_moved"], flush=True)
     out["per_cycle_cost"] = per_cycle_cost(spec, tuned, sensors, held)
     print("cost", out["per_cycle_cost"], flush=True)
     out["gradient"] = gradient_cost(spec, tuned, 100 if args.quick else 500)
     print("gradient", out["gradient"], flush=True)
-    stem = "closed_loop_quick" if args.quick else "closed_loop"
-    figure(batches, held, HERE / "results" / f"{stem}.png")
     out["load_average_end"] = os.getloadavg()[0]
-    (HERE / "results" / f"{stem}.json").write_text(json.dumps(out, indent=1))
+    save()
 
 
 def figure(batches, held, path):

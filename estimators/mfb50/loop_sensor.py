@@ -66,6 +66,20 @@ class LoopMFB50Sensor(eqx.Module):
         extra = jnp.broadcast_to(jnp.stack([speed_rpm, intake_pressure_bar]), (n_cyl, 2))
         return jnp.concatenate([windows, extra], axis=-1)
 
+    def check(self, spec, output_step_deg: float) -> None:
+        """A clear error when the loop's engine or grid is not the one the sensor was built for."""
+        firing = tuple(float(f) for f in np.asarray(spec.geometry.firing_angles_deg))
+        if not np.allclose(firing, self.firing_deg) or len(firing) != len(self.firing_deg):
+            raise ValueError(
+                f"LoopMFB50Sensor: built for firing angles {list(self.firing_deg)} deg, the loop's "
+                f"engine has {list(firing)}; build and train it for this engine"
+            )
+        if abs(float(output_step_deg) - self.step_deg) > 1e-9:
+            raise ValueError(
+                f"LoopMFB50Sensor: built on a {self.step_deg} deg grid, the loop samples every "
+                f"{output_step_deg} deg; pass output_step_deg={self.step_deg}"
+            )
+
     def __call__(self, s: CycleSignals) -> Observation:
         if self.model is None:
             raise ValueError("LoopMFB50Sensor: no model; train one (see loop_training_set)")

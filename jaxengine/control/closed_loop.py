@@ -14,7 +14,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
 from jaxengine.control.loop_hook import ClosedLoop
-from jaxengine.control.observation import ideal_sensor, wiebe_mfb50
+from jaxengine.control.observation import Observation, ideal_sensor, wiebe_mfb50
 from jaxengine.simulator import OperatingPoint, SimResult, simulate
 
 
@@ -57,6 +57,39 @@ def _longest_run(flags):
 
     _, runs = jax.lax.scan(body, jnp.zeros(flags.shape[1:], jnp.int32), flags)
     return jnp.max(runs, axis=0)
+
+
+def _check_controller(controller, op, n_cyl):
+    """The controller's spark shape and dtype, from `init` and one `step`, before compiling."""
+    name = type(controller).__name__
+    spark0, state = jax.eval_shape(lambda: controller.init(op, n_cyl))
+    if getattr(spark0, "shape", None) != (n_cyl,):
+        raise ValueError(
+            f"simulate_closed_loop: {name}.init gives spark of shape "
+            f"{getattr(spark0, 'shape', type(spark0).__name__)}; it must be [n_cylinders] "
+            f"= ({n_cyl},)"
+        )
+    zeros = jnp.zeros((n_cyl,))
+    obs = Observation(
+        zeros,
+        zeros > 0,
+        zeros,
+        jnp.asarray(2000.0),
+        jnp.asarray(0.6),
+        jnp.zeros((n_cyl,), jnp.int32),
+    )
+    state = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), state)
+    spark1, state1 = jax.eval_shape(lambda: controller.step(obs, state))
+    if getattr(spark1, "shape", None) != (n_cyl,) or not jnp.issubdtype(spark1.dtype, jnp.floating):
+        raise ValueError(
+            f"simulate_closed_loop: {name}.step gives spark {getattr(spark1, 'shape', spark1)} of "
+            f"dtype {getattr(spark1, 'dtype', '?')}; it must be a float array [n_cylinders] "
+            f"= ({n_cyl},)"
+        )
+    if jax.tree_util.tree_structure(state1) != jax.tree_util.tree_structure(state):
+        raise ValueError(
+            f"simulate_closed_loop: {name}.step returns a state of another structure than init's"
+        )
 
 
 def simulate_closed_loop(
@@ -110,17 +143,21 @@ def simulate_closed_loop(
                 f"simulate_closed_loop: controller {type(controller).__name__} has no {name}(); "
                 "it needs init(op, n_cyl) -> (spark, state) and step(obs, state) -> (spark, state)"
             )
-    spark0, _ = jax.eval_shape(lambda: controller.init(op, n_cyl))
-    if spark0.shape != (n_cyl,):
-        raise ValueError(
-            f"simulate_closed_loop: {type(controller).__name__}.init gives spark of shape "
-            f"{spark0.shape}; it must be [n_cylinders] = ({n_cyl},)"
-        )
+    observe = ideal_sensor(spec) if observe is None else observe
+    if callable(getattr(observe, "check", None)):
+        observe.check(spec, output_step_deg)  # e.g. a sensor trained for another engine
+    _check_controller(controller, op, n_cyl)
     if burn_rate_factor is not None:
-        burn_rate_factor = jnp.broadcast_to(jnp.asarray(burn_rate_factor, float), (n_cycles,))
+        burn_rate_factor = jnp.asarray(burn_rate_factor, float)
+        if burn_rate_factor.shape not in ((), (n_cycles,)):
+            raise ValueError(
+                f"simulate_closed_loop: burn_rate_factor has shape {burn_rate_factor.shape}; "
+                f"give a number or one value per cycle, ({n_cycles},)"
+            )
+        burn_rate_factor = jnp.broadcast_to(burn_rate_factor, (n_cycles,))
     hook = ClosedLoop(
         controller,
-        ideal_sensor(spec) if observe is None else observe,
+        observe,
         burn_rate_factor,
         spec.crank.sensor_mass,
         float(output_step_deg),

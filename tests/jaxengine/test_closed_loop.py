@@ -105,6 +105,29 @@ def test_bad_controllers_are_refused_before_compiling():
 
     with pytest.raises(ValueError, match=r"\[n_cylinders\]"):
         je.simulate_closed_loop(SPEC, OP, WrongShape(MAP), n_cycles=2, key=jax.random.key(0))
+
+    class WrongStep(OpenLoopMap):
+        def step(self, obs, state):
+            return jnp.zeros(2, jnp.int32), state
+
+    with pytest.raises(ValueError, match=r"WrongStep.step gives spark"):
+        je.simulate_closed_loop(SPEC, OP, WrongStep(MAP), n_cycles=2, key=jax.random.key(0))
+    with pytest.raises(ValueError, match="burn_rate_factor has shape"):
+        je.simulate_closed_loop(
+            SPEC,
+            OP,
+            OpenLoopMap(MAP),
+            n_cycles=2,
+            key=jax.random.key(0),
+            burn_rate_factor=[1, 2, 3],
+        )
+    import estimators
+
+    sensor = estimators.loop_mfb50_sensor(je.presets.get("si-1cyl"))
+    with pytest.raises(ValueError, match="built for firing angles"):
+        je.simulate_closed_loop(
+            SPEC, OP, OpenLoopMap(MAP), n_cycles=2, key=jax.random.key(0), observe=sensor
+        )
     with pytest.raises(ValueError, match="spark-ignition"):
         je.simulate_closed_loop(
             je.presets.get("changfa-186f"),
