@@ -136,3 +136,21 @@ def test_bad_controllers_are_refused_before_compiling():
             n_cycles=2,
             key=jax.random.key(0),
         )
+
+
+def test_mbt_seeking_climbs_to_the_best_spark_of_a_known_plant():
+    # work peaks at 30 deg of spark; the map says 20 deg
+    smap = SparkMap(jnp.array([2000.0]), jnp.array([0.6]), jnp.array([[20.0]]))
+    es = je.control.MBTSeeking(smap)
+    spark, state = es.init(OP, 1)
+    step = jax.jit(lambda o, s: es.step(o, s))
+    sparks = []
+    for _ in range(300):
+        work = 1000.0 - (spark - 30.0) ** 2
+        obs = Observation(
+            jnp.zeros(1), jnp.ones(1, bool), work, 2000.0, 0.6, jnp.zeros(1, jnp.int32)
+        )
+        spark, state = step(obs, state)
+        sparks.append(float(spark[0]))
+    assert np.mean(sparks[:4]) < 23.0
+    assert abs(np.mean(sparks[-40:]) - 30.0) < 1.0, np.mean(sparks[-40:])
