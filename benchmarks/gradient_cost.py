@@ -12,13 +12,17 @@ its backward loop, the backward's kernels attributed to the innermost jaxengine 
 each kernel's root op. On this CPU the loops are bound by the per-kernel cost of tiny
 [lanes, cylinders] arrays, so the kernel count is the machine-independent part of the ratio.
 
-Run: python benchmarks/gradient_cost.py
+One gradient per `LinearlyImplicitTrapezoid(adjoint=...)` (the first named is the headline),
+each checked against the "recompute" one (the former only reverse mode) to rounding.
+
+Run: python benchmarks/gradient_cost.py [store recompute packed]
 """
 
 import collections
 import json
 import os
 import re
+import sys
 import time
 from pathlib import Path
 
@@ -60,9 +64,11 @@ def _frames(text):
             funcs[i] = v.strip('"')
         elif sec == "FileLocations":
             mm = re.search(r"file_name_id=(\d+) function_name_id=(\d+)", v)
+            assert mm is not None, v
             locs[i] = (files[int(mm.group(1))], funcs[int(mm.group(2))])
         else:
             mm = re.search(r"file_location_id=(\d+)(?: parent_frame_id=(\d+))?", v)
+            assert mm is not None, v
             frames[i] = (int(mm.group(1)), int(mm.group(2)) if mm.group(2) else None)
 
     def innermost(fid):
@@ -97,8 +103,12 @@ def loop_profile(compiled, trip_count):
     return [n for _, n in out], dict(by_function.most_common(12))
 
 
-def measure() -> dict:
-    """Time forward and reverse mode on the 100-cycle batch (in the current dtype)."""
+ADJOINTS = ("packed", "recompute", "store")  # the headline first; "recompute" is the default
+
+
+def measure(adjoints=ADJOINTS) -> dict:
+    """Time forward and reverse mode (one gradient per `LinearlyImplicitTrapezoid.adjoint`) on
+    the 100-cycle batch (in the current dtype); the top-level figures are the first adjoint's."""
     spec = je.presets.get("dmb-i4")
     n_ops = 10
     ops = je.OperatingPoint(
@@ -107,8 +117,9 @@ def measure() -> dict:
     )
     keys = jax.random.split(jax.random.key(1), n_ops)
 
-    def loss(s):
-        res = jax.vmap(lambda o, k: je.simulate(s, o, n_cycles=10, key=k))(ops, keys)
+    def loss(s, adjoint):
+        solver = je.LinearlyImplicitTrapezoid(adjoint=adjoint)
+        res = jax.vmap(lambda o, k: je.simulate(s, o, n_cycles=10, key=k, solver=solver))(ops, keys)
         return jnp.sum(res.imep_pa) / 1e5
 
     out = {
@@ -116,23 +127,29 @@ def measure() -> dict:
         "diffrax": diffrax.__version__,
         "device": str(jax.devices()[0]),
         "cycles": n_ops * 10,
+        "adjoint": adjoints[0],
         "load_average_start": os.getloadavg()[0],
     }
-    compiled_fns = {}
-    for name, fn in (("forward", jax.jit(loss)), ("gradient", jax.jit(jax.grad(loss)))):
+    fns = {"forward": jax.jit(lambda s: loss(s, adjoints[0]))}
+    for a in adjoints:
+        fns[a] = jax.jit(jax.grad(lambda s, a=a: loss(s, a)))
+    compiled_fns, stats, grads = {}, {}, {}
+    for name, fn in fns.items():
+        st = stats[name] = {}
         t0 = time.perf_counter()
         compiled = compiled_fns[name] = fn.lower(spec).compile()
-        out[name + "_compile_s"] = time.perf_counter() - t0
-        jax.block_until_ready(compiled(spec))
-        out[name + "_kernels_per_loop_iteration"], top = loop_profile(compiled, 720)
-        if name == "gradient":
-            out["gradient_backward_kernels_by_function"] = top
+        st["compile_s"] = time.perf_counter() - t0
+        grads[name] = jax.block_until_ready(compiled(spec))
+        st["kernels_per_loop_iteration"], top = loop_profile(compiled, 720)
+        if name != "forward":
+            st["backward_kernels_by_function"] = top
         try:
             ma = compiled.memory_analysis()
-            out[name + "_temp_mb"] = ma.temp_size_in_bytes / 2**20
+            assert ma is not None
+            st["temp_mb"] = ma.temp_size_in_bytes / 2**20
         except Exception as err:  # backend-dependent
-            out[name + "_temp_mb"] = f"unavailable: {err}"
-    # Forward and gradient runs alternate, so that both see the same load on a shared machine.
+            st["temp_mb"] = f"unavailable: {err}"
+    # Forward and gradient runs alternate, so that all see the same load on a shared machine.
     times = {name: [] for name in compiled_fns}
     for _ in range(4):
         for name, compiled in compiled_fns.items():
@@ -140,17 +157,32 @@ def measure() -> dict:
             jax.block_until_ready(compiled(spec))
             times[name].append(time.perf_counter() - t0)
     for name, t in times.items():
-        out[name + "_s"] = sorted(t)[len(t) // 2]  # median of 4 (upper middle)
-        out[name + "_runs_s"] = t
-    out["ratio_per_round"] = [g / f for g, f in zip(times["gradient"], times["forward"])]
-    out["ratio"] = out["gradient_s"] / out["forward_s"]
+        stats[name]["s"] = sorted(t)[len(t) // 2]  # median of 4 (upper middle)
+        stats[name]["runs_s"] = t
+    flat = lambda g: jnp.concatenate([jnp.ravel(x) for x in jax.tree_util.tree_leaves(g)])
+    reference = flat(grads[adjoints[-1] if "recompute" not in grads else "recompute"])
+    for a in adjoints:
+        st = stats[a]
+        st["ratio_per_round"] = [g / f for g, f in zip(times[a], times["forward"])]
+        st["ratio"] = st["s"] / stats["forward"]["s"]
+        diff = jnp.abs(flat(grads[a]) - reference)
+        st["max_abs_diff_vs_recompute"] = float(jnp.max(diff))
+        st["max_diff_over_max_gradient"] = float(jnp.max(diff) / jnp.max(jnp.abs(reference)))
+    for key, v in stats["forward"].items():
+        out["forward_" + key] = v
+    first = stats[adjoints[0]]
+    for key in ("compile_s", "kernels_per_loop_iteration", "temp_mb", "s", "runs_s"):
+        out["gradient_" + key] = first[key]
+    out["gradient_backward_kernels_by_function"] = first["backward_kernels_by_function"]
+    out["ratio_per_round"], out["ratio"] = first["ratio_per_round"], first["ratio"]
+    out["by_adjoint"] = {a: stats[a] for a in adjoints}
     out["load_average_end"] = os.getloadavg()[0]
-    out["target_ratio_max"] = 5.0
+    out["target_ratio_max"] = 4.0
     return out
 
 
 def main():
-    out = measure()
+    out = measure(tuple(a for a in sys.argv[1:] if not a.startswith("-")) or ADJOINTS)
     print(json.dumps(out, indent=2))
     path = Path(__file__).resolve().parent / "results" / "gradient_cost.json"
     path.write_text(json.dumps(out, indent=2))
