@@ -4,10 +4,10 @@ close does it come to the bare simulator's throughput at the same points?
 The command is the console command (`jaxengine_start.main`, as the `jaxengine` script runs it: one
 XLA CPU device per core) on a map file: a 1,000-point Latin hypercube over speed (1000-5000 rpm),
 intake pressure and spark, 100 recorded cycles each, every point at its speed's step
-(`je.maps.step_for`), sensors on. Stored per operating point: every result field (pressure of
-every cylinder at 1 deg, the labels `mfb50_deg`, `imep_pa`, `pmax_pa`, `pmax_deg`, `misfire`,
-`bmep_pa`, `trapped_mass`, `wiebe`, ..., the time base) and the wheel's `tooth_time` (float64),
-`tooth_index`, `tooth_angle_deg`, `tooth_cycle`. It runs twice, in fresh subprocesses with a
+(`je.maps.step_for`), sensors on. Stored per operating point (`--fields`): the pressure of every
+cylinder at 1 deg, every label (`mfb10/50/90_deg`, `imep_pa`, `pmax_pa`, `pmax_deg`, `misfire`,
+`bmep_pa`, `trapped_mass`, `residual_fraction`, `mean_speed_rpm`, `wiebe`), the time base and crank
+speed, and the wheel's `tooth_time` (float64), `tooth_index`, `tooth_angle_deg`, `tooth_cycle`. It runs twice, in fresh subprocesses with a
 compilation cache of their own: cold (empty cache: tracing and compiling included) and warm.
 Its throughput: the warm run's cycles after its first batch over the time after it (JAXENGINE_TIMINGS
 gives when each batch was written and how long writing took).
@@ -39,6 +39,29 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 CLI = "from jaxengine_start import main; main()"
 WARMUP = 3
+# Stored: the pressure, every label and the time base (the state traces, temperature, masses,
+# volume, ..., would be 6x the bytes), and the wheel's edges (the sensors).
+FIELDS = [
+    "pressure",
+    "mfb10_deg",
+    "mfb50_deg",
+    "mfb90_deg",
+    "imep_pa",
+    "pmax_pa",
+    "pmax_deg",
+    "misfire",
+    "bmep_pa",
+    "trapped_mass",
+    "residual_fraction",
+    "mean_speed_rpm",
+    "wiebe",
+    "crank_angle_deg",
+    "omega",
+    "cycle_start_s",
+    "cycle_duration_s",
+    "cylinder_phase_deg",
+    "result",
+]
 
 
 def _devices() -> int:
@@ -234,6 +257,7 @@ def main():
         env.pop(k, None)
     h5 = tmp / "bench.h5"
     cli_args = ["simulate", "--map", str(tmp / "map.toml"), "--out", str(h5), "--overwrite"]
+    cli_args += ["--fields", ",".join(FIELDS)]
     load_start = os.getloadavg()[0]
     print(f"{n_ops} ops x {n_cycles} cycles = {n_ops * n_cycles:,} cycles", flush=True)
     cold = run_cli(cli_args, env, tmp / "t.jsonl")
@@ -288,7 +312,8 @@ def main():
         "xla_cpu_devices": args.devices,
         "platform": platform.platform(),
         "dtype": "float32",
-        "command": "jaxengine simulate --map map.toml --out bench.h5 (1000-point LHS, 100 cycles)",
+        "command": "jaxengine simulate --map map.toml --out bench.h5 --fields ... "
+        "(1000-point LHS, 100 cycles)",
         "n_ops": n_ops,
         "n_cycles": n_cycles,
         "recorded_cycles": cycles,
