@@ -8,15 +8,17 @@ from .data import (
 from .lolimot import Lolimot as Lolimot
 from .loop_sensor import (
     LoopMFB50Sensor as LoopMFB50Sensor,
-    loop_mfb50_sensor as loop_mfb50_sensor,
     load_loop_mfb50 as load_loop_mfb50,
+    loop_mfb50_sensor as loop_mfb50_sensor,
     loop_training_set as loop_training_set,
     save_loop_mfb50 as save_loop_mfb50,
 )
+from .measured import record_arrays as record_arrays, speed_on_grid as speed_on_grid
 from .model_file import load_mfb50 as load_mfb50, save_mfb50 as save_mfb50
 from .sensor import (
     INPUT_NAMES as INPUT_NAMES,
     SENSORS as SENSORS,
+    SPEED_INPUT_NAMES as SPEED_INPUT_NAMES,
     MFB50Estimate as MFB50Estimate,
     MFB50Sensor as MFB50Sensor,
     lolimot_inputs as lolimot_inputs,

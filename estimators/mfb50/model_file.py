@@ -81,6 +81,7 @@ def save_mfb50(
         "average_cycles": sensor.average_cycles,
         "torque_per_bar": sensor.torque_per_bar,
         "misfire_min_threshold": sensor.misfire_min_threshold,
+        "speed_only": sensor.speed_only,
         "spec_toml": je.spec_to_toml(sensor.spec),
         "trained_for": {
             **spec_layout,
@@ -178,6 +179,7 @@ def load_mfb50(path: str | os.PathLike) -> MFB50Sensor:
         average_cycles=int(h["average_cycles"]),
         torque_per_bar=bool(h.get("torque_per_bar", False)),
         misfire_min_threshold=float(h.get("misfire_min_threshold", 0.0)),
+        speed_only=bool(h.get("speed_only", False)),
     )
 
 

@@ -26,6 +26,9 @@ INPUT_NAMES = tuple(f"tsynth_{int(a):+d}deg" for a in WINDOW_DEG) + (
     "mean_speed_rpm",
     "intake_pressure_bar",
 )
+SPEED_INPUT_NAMES = INPUT_NAMES[:-1]
+"""The inputs of a sensor that reads the crank speed alone (`MFB50Sensor.speed_only`): imported
+records, whose intake pressure is not measured."""
 
 
 def moving_average_nan(values, n: int = 14, axis: int = 0):
@@ -108,7 +111,8 @@ class MFB50Sensor(eqx.Module):
     (indices estimated: (0,) for the encoder case, all for the wheel), `average_cycles` (14),
     `torque_per_bar` (the torque inputs divided by the intake pressure, `lolimot_inputs`),
     `misfire_min_threshold` (the misfire filter's floor learnt in training,
-    `estimators.misfire.calibrate`; 0: none).
+    `estimators.misfire.calibrate`; 0: none), `speed_only` (no intake-pressure input: the 14
+    `SPEED_INPUT_NAMES`, for records without it; the intake pressure given is ignored).
 
     !!! example
         ```python
@@ -132,6 +136,7 @@ class MFB50Sensor(eqx.Module):
     average_cycles: int = eqx.field(static=True, default=14)
     torque_per_bar: bool = eqx.field(static=True, default=False)
     misfire_min_threshold: float = eqx.field(static=True, default=0.0)
+    speed_only: bool = eqx.field(static=True, default=False)
 
     @property
     def sensor_mass(self) -> int:
@@ -139,7 +144,7 @@ class MFB50Sensor(eqx.Module):
         return c.encoder_mass if self.sensor == "encoder" else c.sensor_mass
 
     def inputs(self, omega, intake_pressure_bar):
-        """Input vectors [C, len(cylinders), 15] of one operating point."""
+        """Input vectors [C, len(cylinders), 15] of one operating point (14: `speed_only`)."""
         ts = synthetic_torque(
             self.spec,
             omega,
@@ -147,9 +152,12 @@ class MFB50Sensor(eqx.Module):
             variant=self.variant,
             cutoff_order=self.cutoff_order,
         )
+        if self.speed_only:  # NaN: the torque is not scaled and the column is dropped
+            intake_pressure_bar = np.nan
         x = lolimot_inputs(
             ts.windows, omega, intake_pressure_bar, torque_per_bar=self.torque_per_bar
         )
+        x = x[..., :-1] if self.speed_only else x
         return x[:, list(self.cylinders)]
 
     def __call__(self, omega, intake_pressure_bar, misfire=None) -> MFB50Estimate:

@@ -88,10 +88,20 @@ def torque_inputs(spec, arrays, sensor, variant, cutoff_order, per_bar=False):
 
 def predict_lolimot(
     model: Path = typer.Option(..., "--model", help="Model file from `jaxengine train lolimot`."),
-    data: Path = typer.Option(..., "--data", help="Dataset to estimate."),
+    data: list[Path] = typer.Option(
+        ...,
+        "--data",
+        help="Dataset to estimate, or imported records (`jaxengine import`; repeat for several).",
+    ),
     out: Path = typer.Option(..., "--out", help="HDF5 file of the estimates."),
     timer: float = typer.Option(None, "--timer", help="Re-capture the wheel with this timer (Hz)."),
     seed: int = typer.Option(1, "--seed", help="Seed of the label transducer noise."),
+    uncalibrated: bool = typer.Option(
+        False,
+        "--uncalibrated",
+        help="Imported records whose TDC or gain could not be calibrated: score them in V "
+        "(mfb50_true NaN) instead of refusing them.",
+    ),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out."),
 ):
     """Estimate MFB50 per operating point, cycle and cylinder; write labels, truth, estimates.
@@ -104,11 +114,19 @@ def predict_lolimot(
     training; in-range, normal cycles are flagged out of region or as misfires at most at the
     rates of `estimators.mfb50.validation` (5 %, 1 %), measured on held-out cycles by `train`.
 
+    Imported records (a model trained on records, reading the speed alone) give the per-cycle
+    file of every `predict` verb (the CLI guide's table: `mfb50_true` R&W of the calibrated
+    pressure, `mfb50_pred`, `cycle_valid`, ...), with `mfb50_pred_ma14`, `misfire_filtered` and
+    `out_of_region`; records whose TDC or gain was not calibrated are refused unless
+    `--uncalibrated`.
+
     Example: `jaxengine predict lolimot --model mfb50.eqx --data test.h5 --out mfb50_pred.h5`
     """
     import h5py
 
     import estimators as es
+    from jaxengine.cli.lolimot_records import predict_records
+    from jaxengine.cli.measured_data import load_measured
 
     check_out(out, overwrite)
     if not model.exists():
@@ -117,17 +135,28 @@ def predict_lolimot(
         sensor = es.load_mfb50(model)
     except ValueError as err:
         _fail(str(err))
-    ds = load_dataset(data)
+    for path in data:
+        if not path.exists():
+            _fail(f"--data {path}: no such file")
+    if sensor.speed_only or load_measured(data[0]) is not None:
+        try:
+            return predict_records(sensor, model, data, out, uncalibrated=uncalibrated)
+        except ValueError as err:
+            _fail(str(err))
+    if len(data) > 1:
+        _fail(f"--data {data[1]}: a simulated dataset is predicted alone; one --data")
+    src = data[0]
+    ds = load_dataset(src)
     from estimators.mfb50.model_file import check_trained_for
 
     try:
-        check_trained_for(model, ds, name=str(data))
+        check_trained_for(model, ds, name=str(src))
     except ValueError as err:
         _fail(str(err))
     n_cyl = _n_cylinders(ds)
     if n_cyl is not None and max(sensor.cylinders) >= n_cyl:
         _fail(
-            f"{data}: the model {model} estimates cylinders "
+            f"{src}: the model {model} estimates cylinders "
             f"{[c + 1 for c in sensor.cylinders]}, the dataset's engine has "
             f"{plural(n_cyl, 'cylinder')}; use a model trained on this engine"
         )
@@ -140,14 +169,14 @@ def predict_lolimot(
             misfire_min_threshold=sensor.misfire_min_threshold,
         )
     except ValueError as err:
-        _fail(f"{data}: {err}")
+        _fail(f"{src}: {err}")
     cyl = list(sensor.cylinders)
     preds, mas, flags, far, fin = [], [], [], [], []
     for i, omega in enumerate(arrays["omega"]):
         try:
             est = sensor(omega, arrays["intake_pressure_bar"][i], misfire=arrays["misfire"][i])
         except (ValueError, IndexError) as err:  # IndexError: a layout the model does not fit
-            _fail(f"{data}: operating point {i}: {err}")
+            _fail(f"{src}: operating point {i}: {err}")
         preds.append(np.asarray(est.mfb50_deg))
         mas.append(np.asarray(est.mfb50_ma_deg))
         flags.append(np.asarray(est.misfire))
@@ -175,7 +204,7 @@ def predict_lolimot(
         f.attrs["format"] = "jaxengine-mfb50-prediction"
         f.attrs["cylinders"] = np.asarray(cyl) + 1
         f.attrs["model"] = str(model)
-        f.attrs["data"] = str(data)
+        f.attrs["data"] = str(src)
         f.attrs["header"] = json.dumps({"sensor": sensor.sensor, "variant": sensor.variant})
         f.attrs["invalid_reasons"] = json.dumps({str(k): v for k, v in INVALID_REASONS.items()})
         for k, v in fields.items():

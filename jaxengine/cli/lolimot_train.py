@@ -1,10 +1,12 @@
-"""`jaxengine train lolimot`: the MFB50 virtual sensor trained on one or more simulated datasets,
-checked on held-out cycles against its baselines before it is saved.
+"""`jaxengine train lolimot`: the MFB50 virtual sensor trained on one or more simulated datasets
+or imported real records (`lolimot_records`), checked on held-out cycles against its baselines
+before it is saved.
 
 !!! example
     ```bash
     jaxengine train lolimot --data a.h5 --data b.h5 --out mfb50.eqx --crank crank.toml
     jaxengine train lolimot --data run.h5 --out mfb50.eqx --strict   # refuse a useless model
+    jaxengine train lolimot --data rec.h5 --data rec2.h5 --out mfb50.eqx  # imported records
     ```
 """
 
@@ -44,14 +46,31 @@ def _read_all(data: list[Path], sensor, timer, seed):
     """Per operating point of every file: the arrays of `dataset_arrays`, padded to one cycle
     count and stacked, with each point's nominal key and each file's first dataset."""
     import estimators as es
+    from jaxengine.cli.lolimot_records import file_arrays
+    from jaxengine.cli.measured_data import check_calibrated, is_measured, measured_entries
 
-    per_file, first = [], None
+    per_file, first, n_records = [], None, 0
     for path in data:
         ds = load_dataset(path)
         if first is None:
             first = (path, ds)
         else:
             _same_engine(first[0], first[1], path, ds)
+            if is_measured(ds) != is_measured(first[1]):
+                _fail(
+                    f"--data {path}: imported records and simulated datasets train different "
+                    "sensors (without and with the intake pressure); train on one kind"
+                )
+        if is_measured(ds):  # each record its own operating point, labelled by its pressure
+            try:
+                entries = measured_entries(path, ds)
+                check_calibrated(entries, verb="train")
+                arrays, keys = file_arrays(entries, ds.spec, first_key=n_records)
+            except ValueError as err:
+                _fail(str(err))
+            n_records += len(keys)
+            per_file.append((path, ds, arrays, keys))
+            continue
         try:
             arrays = es.dataset_arrays(ds, sensor, timer_hz=timer, seed=seed)
         except ValueError as err:
@@ -75,7 +94,8 @@ def train_lolimot(
     data: list[Path] = typer.Option(
         ...,
         "--data",
-        help="Training dataset (HDF5/MDF4/.mat from `jaxengine simulate`); repeat for several.",
+        help="Training data: a dataset (`jaxengine simulate`) or imported records (`jaxengine "
+        "import`: the sensor then reads the speed alone); repeat for several.",
     ),
     out: Path = typer.Option(..., "--out", help="Model file to write (.eqx)."),
     crank: Path = typer.Option(
@@ -133,7 +153,10 @@ def train_lolimot(
     seed: int = typer.Option(0, "--seed", help="Seed of the label transducer noise."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out."),
 ):
-    """Train the MFB50 virtual sensor (synthetic torque + LOLIMOT) on simulated datasets.
+    """Train the MFB50 virtual sensor (synthetic torque + LOLIMOT) on simulated datasets or on
+    imported real records (labels: R&W MFB50 of the calibrated pressure; inputs: the wheel's
+    speed alone, the records having no intake pressure; the crank: the import's engine unless
+    --crank).
 
     The last `--val-fraction` of each point's cycles is held out: the model's per-cycle RMSE
     there is printed beside B0 (mean MFB50 of all training cycles) and B1 (mean of the same
@@ -156,17 +179,29 @@ def train_lolimot(
         _fail(f"--val-fraction {val_fraction}: use a share in (0, 0.5)")
     import estimators as es
     import fit
-    from estimators.mfb50 import validation as val
+    from estimators.mfb50 import SPEED_INPUT_NAMES, validation as val
     from estimators.misfire.calibrate import misfire_floor
+    from jaxengine.cli.lolimot_records import check_encoder, trained_layout
+    from jaxengine.cli.measured_data import is_measured
 
     per_file, ds0 = _read_all(list(data), sensor, timer, seed)
     spec = per_file[0][2]["spec"]
+    speed_only = is_measured(ds0)  # a record has no intake pressure: the speed alone
+    names = SPEED_INPUT_NAMES if speed_only else es.INPUT_NAMES
+    if speed_only:
+        try:
+            check_encoder(sensor)
+        except ValueError as err:
+            _fail(str(err))
+        per_bar = False
     if crank is not None:
         try:
             crank_spec = je.load_spec(crank)
         except Exception as err:
             _fail(f"--crank {crank}: {err}")
         source = str(crank)
+    elif speed_only:  # records are no simulation to identify the crank on: the import's spec
+        crank_spec, source = spec, "the imported records' engine"
     else:
         pick = np.linspace(0, ds0.n_ops - 1, min(3, ds0.n_ops)).round().astype(int)
         with working("crank fit (no --crank given)"):
@@ -186,6 +221,7 @@ def train_lolimot(
         except ValueError as err:
             _fail(f"--data {path}: {err}")
         x = torque_inputs(crank_spec, a, sensor, variant, cutoff_order, per_bar)[:, :, cyl]
+        x = x[..., : len(names)]  # speed_only: without the (unknown) intake pressure
         parts["x"].append(_pad(x, n_c))
         parts["y"].append(_pad(a["label"][:, :, cyl], n_c))
         parts["mis"].append(_pad(a["misfire"][:, :, cyl], n_c))
@@ -213,7 +249,7 @@ def train_lolimot(
             n_models=models,
             sigma=sigma,
             input_range=(lo, hi),
-            input_names=es.INPUT_NAMES,
+            input_names=names,
             region_inputs=x[use],
         )
 
@@ -294,6 +330,7 @@ def train_lolimot(
         cylinders=tuple(cyl),
         torque_per_bar=per_bar,
         misfire_min_threshold=floor,
+        speed_only=speed_only,
     )
     rmse = float(np.sqrt(np.mean((pred - y)[learn] ** 2)))
     meta = {
@@ -311,7 +348,8 @@ def train_lolimot(
         "val_misfire_false_alarm_rate": rate_mis,
         "misfire_floor": floor_facts,
     }
-    es.save_mfb50(out, sensor_model, meta=meta, trained_for=ds0)
+    layout = trained_layout(data[0], ds0) if speed_only else ds0
+    es.save_mfb50(out, sensor_model, meta=meta, trained_for=layout)
     typer.echo(f"{out}: M={models} sigma_L={sigma} on {int(learn.sum())} cycles")
 
 

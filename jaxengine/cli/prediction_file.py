@@ -30,7 +30,9 @@ import numpy as np
 INVALID_REASONS = {
     1: "the record marks the cycle invalid (lost wheel edges, failed calibration or padding)",
     2: "the measured pressure is not finite over the whole cycle",
-    3: "the estimator gave no value for the whole cycle (e.g. before its delay window filled)",
+    3: "the estimator gave no value for the whole cycle (a TDNN before its delay window "
+    "filled; the MFB50 sensor on a cycle its misfire filter flagged or without the speed of "
+    "its synthetic-torque window)",
 }
 
 
@@ -89,10 +91,12 @@ def write_prediction(
     records: list[str],
     attrs: dict,
     unit_true: str = "Pa",
+    extra: dict | None = None,
 ) -> dict:
     """Write the per-cycle prediction file (the table above) to `out`, atomically; return its
     per-cycle fields. `pressure_pred` None: an estimator of MFB50 only (`mfb50_pred` [n_cycles]);
-    otherwise `mfb50_pred` defaults to R&W on `pressure_pred`.
+    otherwise `mfb50_pred` defaults to R&W on `pressure_pred`. `extra`: the estimator's own
+    per-cycle fields [n_cycles], written beside.
 
     !!! example
         ```python
@@ -128,6 +132,7 @@ def write_prediction(
     reason = invalid_reason(record_valid, true, estimate)
     fields["cycle_valid"] = (reason == 0).astype(np.uint8)
     fields["invalid_reason"] = reason
+    fields.update(extra or {})
     units = {"pmax": unit_true, "imep": unit_true, "pmax_deg": "deg", "mfb50": "deg"}
     tmp = Path(str(out) + ".tmp")
     with h5py.File(tmp, "w") as f:

@@ -19,7 +19,11 @@ def _record(n_cycles, rpm, step_deg, seed, gain, n_teeth):
     g = SPEC.geometry
     geom = dict(bore=g.bore, stroke=g.stroke, conrod=g.conrod, compression_ratio=8.5)
     heats = 230.0 + 40.0 * rng.random(n_cycles)
-    cycles = [synthetic_cycle(theta, heat_j=h, speed_rpm=rpm, **geom) for h in heats]
+    starts = -22.0 + 14.0 * rng.random(n_cycles)  # the combustion phasing varies cycle by cycle
+    cycles = [
+        synthetic_cycle(theta, heat_j=h, start_deg=s, speed_rpm=rpm, **geom)
+        for h, s in zip(heats, starts, strict=True)
+    ]
     p = np.stack([c["pressure"] for c in cycles])
     vol = np.asarray(cycles[0]["volume"])
     w0 = rpm * np.pi / 30.0

@@ -2,6 +2,7 @@
 grid, the layout-mismatch errors and records whose TDC or gain was not calibrated."""
 
 import json
+from pathlib import Path
 
 import equinox as eqx
 import h5py
@@ -109,8 +110,14 @@ def test_a_model_refuses_another_recording_rate_and_grid(records, tmp_path):
     assert r.exit_code == 0, r.output
     with h5py.File(out) as f:
         valid = f["cycle_valid"][...].astype(bool)
-        err = np.abs(f["pmax_pred"][...] - f["pmax_true"][...])[valid]
-    assert np.median(err) < 1e5
+        err = {
+            k: np.abs(f[f"{k}_pred"][...] - f[f"{k}_true"][...])[valid] for k in ("pmax", "imep")
+        }
+        deg = np.abs(f["pmax_deg_pred"][...] - f["pmax_deg_true"][...])[valid]
+        scale = {k: np.median(np.abs(f[f"{k}_true"][...][valid])) for k in ("pmax", "imep")}
+    # the network gives the deviation (here a tenth of the cycle at most): the training records'
+    # mean cycle is added back on the right crank angles
+    assert all(np.median(err[k]) < 0.1 * scale[k] for k in err) and np.median(deg) < 3.0
     r = _cli("train", "tdnn", "--data", d / "a.h5", "--data", slow, "--out", tmp_path / "m.eqx")
     _error(r, "recording_rate_hz", str(slow))
 
@@ -145,3 +152,33 @@ def test_records_not_calibrated_are_refused_unless_uncalibrated(records, tmp_pat
         volts = np.asarray(ds.result.pressure_voltage)[:, :, 0].reshape(-1, 720)
         np.testing.assert_array_equal(f["pressure_true"][...], volts)
         assert np.isnan(f["mfb50_true"][...]).all()  # the offset is not known
+
+
+def test_the_mfb50_sensor_on_records_from_the_speed_alone(tmp_path):
+    train = save(tmp_path / "train.h5", n_records=4, n_cycles=30, seed=10)
+    test = save(tmp_path / "test.h5", n_records=2, n_cycles=30, seed=20)
+    model, out = tmp_path / "mfb50.eqx", tmp_path / "mfb50.h5"
+    r = _cli("train", "lolimot", "--data", train, "--out", model, "--models", "2")
+    assert r.exit_code == 0 and "warning" not in r.output, r.output
+    r = _cli("predict", "lolimot", "--model", model, "--data", test, "--out", out)
+    assert r.exit_code == 0, r.output
+    with h5py.File(out) as f:
+        assert f["pressure_true"].shape == (60, 720) and "pressure_pred" not in f
+        valid = f["cycle_valid"][...].astype(bool)
+        true, pred = f["mfb50_true"][...], f["mfb50_pred"][...]
+        assert f["record"][...].tolist() == [0] * 30 + [1] * 30
+        assert f["mfb50_pred_ma14"].shape == f["misfire_filtered"].shape == (60,)
+    # the phasing varies by several degrees from cycle to cycle; the sensor follows it
+    assert valid.sum() >= 50 and np.std(true[valid]) > 2.0
+    assert np.sqrt(np.mean((pred - true)[valid] ** 2)) < 0.5
+    slow = save(tmp_path / "slow.h5", rate_hz=50e3)
+    r = _cli("predict", "lolimot", "--model", model, "--data", slow, "--out", tmp_path / "p.h5")
+    _error(r, "recording_rate_hz 100000", "has recording_rate_hz 50000")
+    bad, _ = _uncalibrated(tmp_path / "bad.h5")
+    r = _cli("predict", "lolimot", "--model", model, "--data", bad, "--out", tmp_path / "p.h5")
+    _error(r, "record 1 (run1.txt)", "gain not calibrated", "--uncalibrated")
+    simulated = Path(__file__).resolve().parents[2] / "data" / "v0_1" / "dataset_si1cyl.h5"
+    r = _cli("train", "lolimot", "--data", train, "--data", simulated, "--out", tmp_path / "m")
+    _error(r, str(simulated), "train on one kind")
+    r = _cli("predict", "lolimot", "--model", model, "--data", simulated, "--out", tmp_path / "p")
+    _error(r, str(simulated), "not imported records")
