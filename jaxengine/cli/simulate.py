@@ -5,9 +5,11 @@
     jaxengine simulate --out demo.h5                       # the demo map, its summary and demo.png
     jaxengine simulate --engine si-1cyl --speed 1500,2500 --intake-pressure 0.6,0.9 --out run.h5
     jaxengine simulate --map design.toml --out run.mf4      # a map file, written as ASAM MDF4
+    jaxengine simulate --map design.toml --out run.zarr --ray local   # Ray tasks, one Zarr store
     ```
 """
 
+import functools
 import sys
 from pathlib import Path
 
@@ -26,7 +28,10 @@ DEFAULT_CYCLES = 50
 
 def simulate(
     out: Path = typer.Option(
-        ..., "--out", "-o", help="Output file: .h5 (HDF5, default), .mf4 (ASAM MDF4) or .mat."
+        ...,
+        "--out",
+        "-o",
+        help="Output file: .h5 (HDF5, default), .zarr (Zarr v3 store), .mf4 (ASAM MDF4) or .mat.",
     ),
     engine: str = typer.Option(
         None, help="Engine preset: dmb-i4 (default), changfa-186f, si-1cyl."
@@ -108,6 +113,13 @@ def simulate(
     resume: bool = typer.Option(
         False, "--resume", help="Finish an interrupted run of the same command."
     ),
+    ray: str = typer.Option(
+        None,
+        "--ray",
+        help="Run the batches as Ray tasks: 'local' (a cluster of this machine's cores), the "
+        "head's host:port, ray://host:port or 'auto'; results are written here (docs: "
+        "guide/cluster).",
+    ),
 ):
     """Simulate an operating map in batches into a dataset file, with a progress bar.
 
@@ -146,6 +158,7 @@ def simulate(
             plot=plot,
             overwrite=overwrite,
             resume=resume,
+            ray=ray,
         )
     except (CliError, ValueError, OSError) as e:  # DatasetError is a ValueError
         fail(str(e))
@@ -169,6 +182,7 @@ def _simulate(
     plot,
     overwrite,
     resume,
+    ray=None,
 ):
     from jaxengine import io as jio
 
@@ -177,9 +191,12 @@ def _simulate(
     if overwrite and resume:
         raise CliError("--overwrite and --resume contradict each other; give one")
     # Every output is checked before the map is read or anything compiles.
-    store = out if fmt == "h5" else out.with_name(out.name + ".partial.h5")
+    store = out if fmt in ("h5", "zarr") else out.with_name(out.name + ".partial.h5")
     png = out.with_suffix(".png")
-    check_output(out, overwrite=True)  # the folder; an existing file is refused just below
+    from jaxengine.cli.simulate_ray import check_store_out
+
+    # A Zarr store is a folder: ours to resume or replace, anything else refused.
+    (check_store_out if fmt == "zarr" else check_output)(out, overwrite=True)
     if out.exists() and not (overwrite or resume):
         raise CliError(
             f"{out}: already exists; pass --overwrite to replace it or --resume to finish it"
@@ -188,7 +205,7 @@ def _simulate(
     plot = demo if plot is None else plot
     if plot:
         check_output(png, overwrite, flag="the figure", resume=resume)
-    if fmt != "h5" and resume and out.exists():
+    if fmt not in ("h5", "zarr") and resume and out.exists():
         typer.echo(f"{out}: already complete; nothing to resume", err=True)
         return
     spec, engine = _engine(engine, mapped, map_file)
@@ -208,7 +225,7 @@ def _simulate(
     if overwrite:
         for p in (out, store):
             if p.exists():
-                p.unlink()
+                jio.remove_dataset(str(p))  # a folder that is not a jaxengine store is refused
     target = mapped.target if mapped else None
     if target:
         ops = solve_targets(spec, ops, target, seed, n_cycles, options)
@@ -239,6 +256,7 @@ def _simulate(
         store,
         out,
         resume=resume,
+        ray=ray,
         n_cycles=n_cycles,
         seed=seed,
         batch_size=batch_size,
@@ -250,7 +268,7 @@ def _simulate(
 
         draw(str(store), op=0, cycle=0, out=png)
         typer.echo(f"wrote {png}", err=True)
-    if fmt != "h5":
+    if fmt not in ("h5", "zarr"):
         jio.save(str(out), jio.load(str(store)), format=fmt, overwrite=True)
         store.unlink()
     n_ops = writer.n_ops
@@ -297,11 +315,17 @@ def _store_fields(fields):
     return store_fields
 
 
-def _run(spec, ops, writer, store, out, *, resume, n_cycles, seed, batch_size, sensors, options):
+def _run(
+    spec, ops, writer, store, out, *, resume, n_cycles, seed, batch_size, sensors, options, ray=None
+):
     """The pending batches under the bar, then the summary; ^C says how to resume."""
     from jaxengine import maps
     from jaxengine.cli.compile_cache import program_dir
+    from jaxengine.cli.simulate_ray import print_store_summary, run_ray_batches
     from jaxengine.cli.simulate_run import print_summary, run_batches
+
+    if ray is not None:
+        run_batches = functools.partial(run_ray_batches, address=ray)
 
     n_ops = writer.n_ops
     pending = writer.pending()
@@ -338,4 +362,4 @@ def _run(spec, ops, writer, store, out, *, resume, n_cycles, seed, batch_size, s
             )
         typer.echo(msg, err=True)
         raise typer.Exit(130) from None
-    print_summary(str(store), title=str(out))
+    (print_store_summary if writer.zarr else print_summary)(str(store), title=str(out))

@@ -1,4 +1,5 @@
-"""Dataset files: HDF5 (default), ASAM MDF4 and MATLAB .mat, written durably and read back whole.
+"""Dataset files: HDF5 (default), Zarr v3 stores, ASAM MDF4 and MATLAB .mat, written durably and
+read back whole.
 
 Files name each class by a stable name (`register_class`), so they outlive moves in the code.
 
@@ -7,6 +8,7 @@ Files name each class by a stable name (`register_class`), so they outlive moves
     import jaxengine as je
     ds = je.io.load("run.h5")        # a je.io.Dataset: ops, result, sensors, spec, meta
     je.io.save("run.mf4", ds)        # MDF4 (INCA, CANape); "run.mat" for MATLAB
+    je.io.save("run.zarr", ds)       # Zarr v3 (pip install 'jaxengine[cluster]'), for xarray
     ```
 """
 
@@ -41,4 +43,9 @@ from ._measured import (
 )
 from ._tree import Record as Record
 from ._version import JAXENGINE_VERSION as JAXENGINE_VERSION
-from ._writer import DatasetWriter as DatasetWriter, flatten_outputs as flatten_outputs
+from ._writer import (
+    DatasetWriter as DatasetWriter,
+    flatten_outputs as flatten_outputs,
+    remove_dataset as remove_dataset,
+)
+from ._zarr import is_zarr_dataset as is_zarr_dataset

@@ -1,4 +1,4 @@
-"""`load` and `save`: one entry point for every format (HDF5, MDF4, MATLAB)."""
+"""`load` and `save`: one entry point for every format (HDF5, Zarr, MDF4, MATLAB)."""
 
 import os
 from typing import Any
@@ -9,19 +9,25 @@ import numpy as np
 from jaxengine.simulator.operating_point import OperatingPoint
 from jaxengine.simulator.spec_toml import spec_from_toml
 
-from . import _hdf5, _tree
+from . import _hdf5, _tree, _zarr
 from ._dataset import Dataset, with_record_views
 from ._errors import DatasetError
 from ._version import JAXENGINE_VERSION, reading_advice
-from ._writer import DatasetWriter, flatten_outputs, spec_text
+from ._writer import DatasetWriter, flatten_outputs, remove_dataset, spec_text
 
 
-FORMATS = {"h5": (".h5", ".hdf5"), "mdf": (".mf4", ".mdf"), "mat": (".mat",)}
+FORMATS = {
+    "h5": (".h5", ".hdf5"),
+    "zarr": _zarr.EXTENSIONS,
+    "mdf": (".mf4", ".mdf"),
+    "mat": (".mat",),
+}
 _MAGIC = {"h5": _hdf5.MAGIC, "mdf": b"MDF     ", "mat": b"MATLAB 5.0 MAT-file"}
 
 
 def format_of(path: str, format: str | None = None) -> str:
-    """The format named by `format`, or else by the file's extension (`.h5`, `.mf4`, `.mat`)."""
+    """The format named by `format`, or else by the file's extension (`.h5`, `.zarr`, `.mf4`,
+    `.mat`)."""
     if format is not None:
         if format not in FORMATS:
             raise DatasetError(f"format '{format}' is not one of {', '.join(FORMATS)}")
@@ -31,19 +37,22 @@ def format_of(path: str, format: str | None = None) -> str:
         if ext in exts:
             return name
     raise DatasetError(
-        f"{path}: unknown extension '{ext}'; use .h5, .mf4 or .mat, or give the format"
+        f"{path}: unknown extension '{ext}'; use .h5, .zarr, .mf4 or .mat, or give the format"
     )
 
 
 def detect_format(path: str) -> str:
-    """The format of the file at `path` ("h5", "mdf", "mat"), told by its first bytes.
+    """The format of the file at `path` ("h5", "mdf", "mat", told by its first bytes; "zarr": a
+    folder holding `zarr.json`).
 
     **Raises:** `DatasetError` naming the file when it is missing, empty or foreign.
     """
     if not os.path.exists(path):
         raise DatasetError(f"{path}: no such file")
     if os.path.isdir(path):
-        raise DatasetError(f"{path}: is a directory, not a dataset file")
+        if os.path.isfile(os.path.join(path, "zarr.json")):
+            return "zarr"
+        raise DatasetError(f"{path}: is a directory, not a dataset file nor a Zarr store")
     try:
         with open(path, "rb") as fh:
             head = fh.read(32)
@@ -129,7 +138,7 @@ def _assemble(header, ops, arrays) -> Dataset:
 
 
 def load(path: str | os.PathLike, *, ops=None) -> Dataset:
-    """Read a dataset file (HDF5, MDF4 or .mat, told apart by their first bytes).
+    """Read a dataset file (HDF5, MDF4 or .mat, told apart by their first bytes) or Zarr store.
 
     **Arguments:**
     - `path`: the file.
@@ -151,8 +160,11 @@ def load(path: str | os.PathLike, *, ops=None) -> Dataset:
     """
     path = os.fspath(path)
     kind = detect_format(path)
+    partial = kind in ("h5", "zarr")  # formats that read only the chosen points
     if kind == "h5":
         header, op_arrays, arrays = _hdf5.read(path, ops=ops)
+    elif kind == "zarr":
+        header, op_arrays, arrays = _zarr.read(path, ops=ops)
     elif kind == "mdf":
         from . import _mdf
 
@@ -162,10 +174,10 @@ def load(path: str | os.PathLike, *, ops=None) -> Dataset:
 
         header, op_arrays, arrays = _mat.read(path)
     ds = assemble(header, op_arrays, arrays, path=path)
-    if kind != "h5" and ops is not None:
+    if not partial and ops is not None:
         ds = ds.select(np.arange(ds.n_ops)[ops])
     records = ds.meta.get("records")
-    if kind == "h5" and ops is not None and isinstance(records, list):
+    if partial and ops is not None and isinstance(records, list):
         # HDF5 read only the chosen entries; the per-recording metadata follows them.
         picked = np.arange(len(records))[ops]
         ds = eqx.tree_at(
@@ -182,7 +194,8 @@ def save(
     """Write a `Dataset` (e.g. from `je.io.load`, or built from a batch of results) to a file.
 
     **Arguments:**
-    - `path`: the file; its extension picks the format unless `format` ("h5", "mdf", "mat") does.
+    - `path`: the file; its extension picks the format unless `format` ("h5", "zarr", "mdf",
+      "mat") does.
     - `ds`: `je.io.Dataset(ops=ops, result=batch, sensors={}, spec=spec, meta={"seed": 0})`.
     - `overwrite`: replace an existing file (otherwise `DatasetError`).
 
@@ -226,12 +239,14 @@ def save(
     ):
         meta.pop(k, None)
     header["meta"] = meta
-    if kind == "h5":
-        tmp = path + ".part"
+    if kind in ("h5", "zarr"):
+        tmp = path + ".part" + (".zarr" if kind == "zarr" else "")
         if os.path.exists(tmp):
-            os.remove(tmp)
+            remove_dataset(tmp, check=False)
         w = DatasetWriter(tmp, spec=toml, ops=ds.ops, header=header)
         w.write(np.arange(ds.n_ops), ds.result, ds.sensors)
+        if os.path.exists(path):  # a folder is not replaced by a rename, and a foreign one never
+            remove_dataset(path)
         os.replace(tmp, path)
         return
     try:

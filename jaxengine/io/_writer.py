@@ -1,6 +1,7 @@
 """`DatasetWriter`: write a batched run one batch at a time, durably, and resume it."""
 
 import os
+import shutil
 from collections.abc import Sequence
 from typing import Any
 
@@ -9,7 +10,7 @@ import numpy as np
 from jaxengine.simulator.operating_point import OPERATING_POINT_FIELDS
 from jaxengine.simulator.spec_toml import spec_to_toml
 
-from . import _hdf5, _tree
+from . import _hdf5, _tree, _zarr
 from ._errors import DatasetError
 
 
@@ -55,14 +56,15 @@ def ops_arrays(ops: Any) -> dict[str, np.ndarray]:
 
 
 class DatasetWriter:
-    """Writes a run of `n_ops` operating points batch by batch into an HDF5 dataset.
+    """Writes a run of `n_ops` operating points batch by batch into an HDF5 dataset, or a Zarr v3
+    store where `path` ends in `.zarr` (chunked by the first batch's size).
 
     The file appears (atomically, by rename) with the first batch; each later batch is written and
     flushed before `write` returns, so a killed run keeps every finished batch; a new writer with
     `resume=True` continues it: `pending()` lists what is left.
 
     **Arguments:**
-    - `path`: the `.h5` file.
+    - `path`: the `.h5` file, or the `.zarr` folder.
     - `spec`, `ops`: the engine and the whole `[n_ops]` operating-point batch.
     - `header`: `seed`, `n_cycles`, `engine`, `options` (simulate keywords), `meta` (anything JSON).
     - `fields`: result fields to store (default all).
@@ -100,26 +102,31 @@ class DatasetWriter:
         self.fields = None if fields is None else tuple(fields)
         self.done = np.zeros(self.n_ops, bool)
         self.exists = False
+        self.zarr = _zarr.is_zarr_path(self.path)
         if os.path.exists(self.path):
+            if self.zarr:  # a folder that is not ours is neither resumed nor deleted
+                _zarr.check_ours(self.path, action="it is neither resumed nor replaced")
             if resume:
                 self._check_resumable()
                 self.exists = True
             elif overwrite:
-                os.remove(self.path)
+                remove_dataset(self.path)
             else:
                 raise DatasetError(
                     f"{self.path}: already exists; pass --overwrite to replace it "
                     "or --resume to finish it"
                 )
         elif resume and os.path.exists(self.path + ".tmp"):
-            os.remove(
-                self.path + ".tmp"
-            )  # a first batch killed before its rename: nothing was kept
+            # A first batch killed before its rename: nothing was kept.
+            remove_dataset(self.path + ".tmp", check=False)
 
     def _check_resumable(self) -> None:
-        with _hdf5.open_file(self.path) as f:
-            h = _hdf5.read_header(f)
-            ops = {k: f["ops"][k][:] for k in f["ops"]}  # pyright: ignore[reportGeneralTypeIssues]
+        if self.zarr:
+            h, ops = _zarr.header_and_ops(self.path)
+        else:
+            with _hdf5.open_file(self.path) as f:
+                h = _hdf5.read_header(f)
+                ops = {k: f["ops"][k][:] for k in f["ops"]}  # pyright: ignore[reportGeneralTypeIssues]
         theirs = {k: h[k] for k in ("seed", "n_cycles", "options")}
         ours = {
             k: _hdf5.json.loads(_hdf5._json(self.header.get(k, {} if k == "options" else -1)))
@@ -163,8 +170,7 @@ class DatasetWriter:
         if not self.exists:
             tmp = self.path + ".tmp"
             layout = {p: (a.shape[1:], a.dtype) for p, a in arrays.items()}
-            _hdf5.create(
-                tmp,
+            made = dict(
                 n_ops=self.n_ops,
                 ops=self.ops,
                 layout=layout,
@@ -173,9 +179,35 @@ class DatasetWriter:
                 spec_toml=self.spec_toml,
                 header=self.header,
             )
-            _hdf5.write_batch(tmp, indices, arrays)
+            if self.zarr:
+                _zarr.create(tmp, **made, chunk=len(indices))
+            else:
+                _hdf5.create(tmp, **made)
+            self._write(tmp, indices, arrays)
             os.replace(tmp, self.path)  # atomic: the file exists only once it holds a whole batch
             self.exists = True
         else:
-            _hdf5.write_batch(self.path, indices, arrays)
+            self._write(self.path, indices, arrays)
         self.done[indices] = True
+
+    def _write(self, path: str, indices: np.ndarray, arrays: dict[str, np.ndarray]) -> None:
+        (_zarr if self.zarr else _hdf5).write_batch(path, indices, arrays)
+
+
+def remove_dataset(path: str, *, check: bool = True) -> None:
+    """Delete the dataset file or jaxengine Zarr store at `path` (a folder that is not a
+    jaxengine store is refused, not deleted; `check=False`: our own temporary folder).
+
+    !!! example
+        ```python
+        je.io.save("old.zarr", je.io.load("run.h5"))
+        je.io.remove_dataset("old.zarr")   # or an .h5 file
+        ```
+    """
+    if os.path.isdir(path):
+        if check:
+            _zarr.remove(path)
+        else:
+            shutil.rmtree(path)
+    else:
+        os.remove(path)
