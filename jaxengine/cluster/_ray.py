@@ -112,7 +112,8 @@ def _task(spec, ops, indices, n_cycles, seed, sensors, options, program_dir):
     """One batch on a worker: `("ok", result, sensor_outputs)` or `("oom", message)`."""
     pids = os.environ.get("JAXENGINE_TEST_TASK_PIDS")
     if pids:  # the kill-a-worker test: which process runs which batch
-        with open(os.path.join(pids, f"{os.getpid()}-{int(indices[0])}"), "w"):
+        name = f"{os.getpid()}-{int(indices[0])}-{len(indices)}-{time.time_ns()}"
+        with open(os.path.join(pids, name), "w"):
             pass
     oom_above = int(os.environ.get("JAXENGINE_TEST_OOM_ABOVE", "0") or 0)
     try:
