@@ -13,7 +13,11 @@ from .loop_sensor import (
     loop_training_set as loop_training_set,
     save_loop_mfb50 as save_loop_mfb50,
 )
-from .measured import record_arrays as record_arrays, speed_on_grid as speed_on_grid
+from .measured import (
+    filled_speed as filled_speed,
+    record_arrays as record_arrays,
+    speed_on_grid as speed_on_grid,
+)
 from .model_file import load_mfb50 as load_mfb50, save_mfb50 as save_mfb50
 from .sensor import (
     INPUT_NAMES as INPUT_NAMES,

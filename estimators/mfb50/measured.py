@@ -31,11 +31,19 @@ def speed_on_grid(result) -> np.ndarray:
     return out
 
 
+def filled_speed(result) -> np.ndarray:
+    """`speed_on_grid` with each invalid cycle at the record's mean speed: the synthetic torque
+    and the misfire filter run over whole records (those cycles are labelled and scored NaN)."""
+    omega = speed_on_grid(result)
+    mean = np.nanmean(omega) if np.isfinite(omega).any() else 1.0
+    return np.where(np.isfinite(omega), omega, mean)
+
+
 def record_arrays(result, spec, *, misfire_min_threshold: float = 0.0) -> dict:
     """The MFB50 sensor's arrays of one imported record (the keys of `dataset_arrays`, one
-    operating point): `omega` [C, 720] (rad/s), `misfire` [C, n_cyl] (the shared filter),
-    `misfire_excess`, `label` (R&W MFB50 of the measured pressure, deg; NaN for a misfire or an
-    invalid cycle) and `misfire_true` (R&W finds no combustion) [C, n_cyl].
+    operating point): `omega` [C, 720] (rad/s, `filled_speed`), `misfire` [C, n_cyl] (the
+    shared filter), `misfire_excess`, `label` (R&W MFB50 of the measured pressure, deg; NaN for
+    a misfire or an invalid cycle) and `misfire_true` (R&W finds no combustion) [C, n_cyl].
 
     !!! example
         ```python
@@ -49,11 +57,9 @@ def record_arrays(result, spec, *, misfire_min_threshold: float = 0.0) -> dict:
     from estimators.misfire.calibrate import misfire_excess
     from estimators.misfire.segment_time import segment_time_misfire
 
-    omega = speed_on_grid(result)
+    omega = filled_speed(result)
     n_cycles = omega.shape[0]
-    # the filter wants every cycle: an invalid one holds the mean speed (flagged nothing below)
-    mean = np.nanmean(omega) if np.isfinite(omega).any() else 1.0
-    signal = jnp.asarray(np.where(np.isfinite(omega), omega, mean))
+    signal = jnp.asarray(omega)
     det = segment_time_misfire(signal, spec, min_threshold=misfire_min_threshold)
     theta = np.asarray(result.crank_angle_deg, np.float64)
     p = np.asarray(result.pressure, np.float64)  # [C, n_cyl, S]

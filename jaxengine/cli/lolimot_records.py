@@ -56,8 +56,11 @@ def check_encoder(sensor: str) -> None:
 def predict_records(sensor, model: Path, data: list[Path], out: Path, *, uncalibrated: bool):
     """Write the per-cycle prediction file of `sensor` (an `MFB50Sensor` with `speed_only`) on
     the imported records of `data`; ValueError naming the file and the mismatch."""
-    from estimators.mfb50 import speed_on_grid
+    import jax.numpy as jnp
+
+    from estimators.mfb50 import filled_speed
     from estimators.mfb50.model_file import read_header
+    from estimators.misfire.segment_time import segment_time_misfire
     from jaxengine import io
     from jaxengine.cli.measured_data import load_measured
     from jaxengine.cli.prediction_file import write_prediction
@@ -93,12 +96,18 @@ def predict_records(sensor, model: Path, data: list[Path], out: Path, *, uncalib
                     f"--data: {e.name} has {th.size} crank angles a cycle, {names[0]} "
                     f"{theta.size}; import them with one --step, or predict them apart"
                 )
-            est = sensor(speed_on_grid(e.result), np.nan)
+            omega = filled_speed(e.result)
+            det = segment_time_misfire(
+                jnp.asarray(omega), sensor.spec, min_threshold=sensor.misfire_min_threshold
+            )
+            flagged = np.asarray(det.misfire, bool)
+            # an invalid cycle gets no estimate and stays out of the moving average
+            est = sensor(omega, np.nan, misfire=flagged | ~valid[:, None])
             cols["true"].append(p)
             cols["valid"].append(valid)
             cols["pred"].append(np.asarray(est.mfb50_deg)[:, 0])
             cols["ma"].append(np.asarray(est.mfb50_ma_deg)[:, 0])
-            cols["mis"].append(np.asarray(est.misfire)[:, 0])
+            cols["mis"].append(flagged[:, sensor.cylinders[0]] & valid)
             cols["far"].append(np.asarray(est.out_of_region)[:, 0])
             cols["record"].append(np.full(len(p), len(names)))
             names.append(e.name)

@@ -154,9 +154,22 @@ def test_records_not_calibrated_are_refused_unless_uncalibrated(records, tmp_pat
         assert np.isnan(f["mfb50_true"][...]).all()  # the offset is not known
 
 
+def _with_a_lost_cycle(path, cycle, **kw):
+    """Records whose first one lost the wheel's edges in `cycle` (NaN speed and pressure)."""
+    ds = measured_dataset(**kw)
+    r = ds.result
+    valid, omega, p = (np.array(x) for x in (r.cycle_valid, r.omega, r.pressure))
+    valid[0, cycle], omega[0, cycle], p[0, cycle] = False, np.nan, np.nan
+    r = eqx.tree_at(lambda x: (x.cycle_valid, x.omega, x.pressure), r, (valid, omega, p))
+    je.io.save(
+        path, je.io.Dataset(ops=ds.ops, result=r, sensors=ds.sensors, spec=ds.spec, meta=ds.meta)
+    )
+    return path
+
+
 def test_the_mfb50_sensor_on_records_from_the_speed_alone(tmp_path):
-    train = save(tmp_path / "train.h5", n_records=4, n_cycles=30, seed=10)
-    test = save(tmp_path / "test.h5", n_records=2, n_cycles=30, seed=20)
+    train = _with_a_lost_cycle(tmp_path / "train.h5", 7, n_records=4, n_cycles=30, seed=10)
+    test = _with_a_lost_cycle(tmp_path / "test.h5", 12, n_records=2, n_cycles=30, seed=20)
     model, out = tmp_path / "mfb50.eqx", tmp_path / "mfb50.h5"
     r = _cli("train", "lolimot", "--data", train, "--out", model, "--models", "2")
     assert r.exit_code == 0 and "warning" not in r.output, r.output
@@ -168,6 +181,7 @@ def test_the_mfb50_sensor_on_records_from_the_speed_alone(tmp_path):
         true, pred = f["mfb50_true"][...], f["mfb50_pred"][...]
         assert f["record"][...].tolist() == [0] * 30 + [1] * 30
         assert f["mfb50_pred_ma14"].shape == f["misfire_filtered"].shape == (60,)
+        assert f["invalid_reason"][12] == 1 and np.isnan(pred[12])  # the lost cycle
     # the phasing varies by several degrees from cycle to cycle; the sensor follows it
     assert valid.sum() >= 50 and np.std(true[valid]) > 2.0
     assert np.sqrt(np.mean((pred - true)[valid] ** 2)) < 0.5
