@@ -83,6 +83,7 @@ nav:
       - "Virtual sensor: TDNN": guide/tdnn.md
       - "Virtual sensor: LOLIMOT MFB50": guide/mfb50.md
       - Misfire detection: guide/misfire.md
+      - Closed-loop spark control: guide/control.md
       - The training loop: guide/training.md
       - The command line: guide/cli.md
   - Formulation and conventions: formulation.md
@@ -94,6 +95,7 @@ nav:
       - jaxengine.sensors: api/sensors.md
       - jaxengine.analysis: api/analysis.md
       - jaxengine.maps: api/maps.md
+      - jaxengine.control: api/control.md
       - jaxengine.io: api/io.md
       - jaxengine.recording: api/recording.md
       - jaxengine.presets: api/presets.md
@@ -114,6 +116,7 @@ nav:
           - fit.neurofuzzy: api/fit/neurofuzzy.md
           - fit.training: api/fit/training.md
           - fit.twin: api/fit/twin.md
+          - fit.control: api/fit/control.md
   - Benchmarks:
       - benchmarks/index.md
       - Simulator: benchmarks/simulator.md
@@ -123,6 +126,7 @@ nav:
       - TDNN: benchmarks/tdnn.md
       - LOLIMOT MFB50: benchmarks/lolimot.md
       - Calibration: benchmarks/fit.md
+      - Closed-loop spark control: benchmarks/control.md
   - References: references.md
   - Libraries and why: libraries.md
   - Changelog: changelog.md

@@ -173,15 +173,23 @@ def per_cycle_cost(spec, ctrl, sensors, transients):
     return out
 
 
-def gradient_cost(spec, ctrl, n_cycles):
-    """Wall time of the loop's forward pass and of jax.grad of its tracking cost (kp, ki)."""
+def gradient_cost(spec, ctrl, n_cycles, adjoint="recompute"):
+    """Wall time of the loop's forward pass and of jax.grad of its tracking cost (kp, ki), with
+    the solver's `adjoint` (`je.LinearlyImplicitTrapezoid`)."""
+    solver = je.LinearlyImplicitTrapezoid(adjoint=adjoint)
     op = je.OperatingPoint(speed_rpm=2000.0, intake_pressure_bar=0.6)
     burn = np.where(np.arange(n_cycles) < n_cycles // 2, 1.0, 1.2)
 
     def cost(gains):
         c = eqx.tree_at(lambda q: (q.kp, q.ki), ctrl, (gains[0], gains[1]))
         r = je.simulate_closed_loop(
-            spec, op, c, n_cycles=n_cycles, key=jax.random.key(0), burn_rate_factor=burn
+            spec,
+            op,
+            c,
+            n_cycles=n_cycles,
+            key=jax.random.key(0),
+            burn_rate_factor=burn,
+            solver=solver,
         )
         return fit.control.loop_cost(r)
 
@@ -237,8 +245,16 @@ def mbt_run(spec, smap, tuned, observe, quick):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument(
+        "--rerun",
+        default=None,
+        help="comma list of cost,gradient: rerun those sections with the saved map, gains and "
+        "sensor of the last full run, the rest of its JSON kept",
+    )
     args = ap.parse_args()
     spec = je.presets.get("dmb-i4")
+    if args.rerun:
+        return rerun(spec, args.rerun.split(","))
     out = {
         "engine": "dmb-i4",
         "step_deg": 1.0,
@@ -312,9 +328,42 @@ def main():
     out["per_cycle_cost"] = per_cycle_cost(spec, tuned, sensors, held)
     print("cost", out["per_cycle_cost"], flush=True)
     out["gradient"] = gradient_cost(spec, tuned, 100 if args.quick else 500)
+    out["gradient_packed"] = gradient_cost(spec, tuned, 100 if args.quick else 500, "packed")
     print("gradient", out["gradient"], flush=True)
     out["load_average_end"] = os.getloadavg()[0]
     save()
+
+
+def rerun(spec, sections):
+    """Sections of the last full run again, from its saved spark map, tuned gains and sensor."""
+    path = HERE / "results" / "closed_loop.json"
+    out = json.loads(path.read_text())
+    grid = jnp.array([1500.0, 2000.0, 2500.0, 3000.0]), jnp.array([0.4, 0.6, 0.8, 1.0])
+    smap = je.control.SparkMap(*grid, jnp.asarray(out["spark_map"]["spark_deg"]))
+    best = min(out["tuning"]["history"], key=lambda h: h["cost"])
+    tuned = je.control.MFB50PI(
+        smap,
+        kp=best["kp"],
+        ki=best["ki"],
+        target_mfb50_deg=TARGET,
+        filter_constant=best["filter_constant"],
+    )
+    virtual = estimators.load_loop_mfb50(HERE / "results" / "closed_loop_mfb50.eqx", spec)
+    sensors = {
+        "ideal": je.control.ideal_sensor(spec),
+        "pressure": je.control.pressure_sensor(spec),
+        "virtual": virtual,
+    }
+    out["rerun"] = {"sections": sections, "load_average_start": os.getloadavg()[0]}
+    if "cost" in sections:
+        out["per_cycle_cost"] = per_cycle_cost(spec, tuned, sensors, held_out_transients(40))
+        print("cost", out["per_cycle_cost"], flush=True)
+    if "gradient" in sections:
+        out["gradient"] = gradient_cost(spec, tuned, 500)
+        out["gradient_packed"] = gradient_cost(spec, tuned, 500, adjoint="packed")
+        print("gradient", out["gradient"], out["gradient_packed"], flush=True)
+    out["rerun"]["load_average_end"] = os.getloadavg()[0]
+    path.write_text(json.dumps(out, indent=1))
 
 
 def figure(batches, held, path):

@@ -322,6 +322,11 @@ def headlines() -> list[Headline]:
             "fit",
         )
     )
+    if (RESULTS / "closed_loop.json").exists():
+        targets = control_targets(load("closed_loop"))
+        for key in ("hold", "tuned"):
+            w, m, t, ok = targets[key]
+            h.append(Headline("spark loop: " + w, m, t, ok, "control"))
     return h
 
 
@@ -334,6 +339,7 @@ def headline_table(link_prefix: str) -> str:
         "lolimot": "LOLIMOT",
         "fit": "calibration",
         "real_data": "real data",
+        "control": "spark loop",
     }
     rows = [
         [
@@ -489,7 +495,16 @@ def page_simulator() -> str:
                     "operating points × cycles",
                     f"{ds['n_ops']:,} × {ds['n_cycles']} = {ds['recorded_cycles']:,}",
                 ],
-                ["step / output step (deg)", f"{ds['step_deg']:g} / {ds['output_step_deg']:g}"],
+                [
+                    "step / output step (deg)",
+                    (
+                        ", ".join(f"{k} deg: {v} points" for k, v in ds["step_rule"].items())
+                        + " (by speed)"
+                        if "step_rule" in ds
+                        else f"{ds['step_deg']:g}"
+                    )
+                    + f" / {ds['output_step_deg']:g}",
+                ],
                 ["lanes per batch, batches", f"{ds['lanes']}, {ds['batches']}"],
                 ["stored result fields", ", ".join(f"`{x}`" for x in ds["stored_result_fields"])],
                 ["stored sensor fields", ", ".join(f"`{x}`" for x in ds["stored_sensor_fields"])],
@@ -506,6 +521,24 @@ def page_simulator() -> str:
                     f"{met(ds['write_fraction'] < ds['targets']['write_fraction_under'])})",
                 ],
                 ["compile (s, estimate)", num(ds["compile_s_estimate"], 1)],
+                *(
+                    [
+                        ["cold run: empty cache (s)", num(ds["total_s_cold"], 1)],
+                        [
+                            "bare simulator at the same points (cycles/s, "
+                            "simulate_throughput.py's loop)",
+                            num(ds["simulate_throughput_same_points"]["cycles_per_s"], 0),
+                        ],
+                        [
+                            "jaxengine simulate / bare simulator",
+                            f"{pct(ds['ratio_to_simulate_throughput'], 0)} (target ≥ "
+                            f"{pct(ds['targets']['ratio_at_least'], 0)}: "
+                            f"{met(ds['ratio_to_simulate_throughput'] >= ds['targets']['ratio_at_least'])})",
+                        ],
+                    ]
+                    if "ratio_to_simulate_throughput" in ds
+                    else []
+                ),
                 [
                     "recorded cycles/s, steady batches / overall",
                     f"{num(ds['recorded_cycles_per_s_steady'], 0)} / "
@@ -529,6 +562,45 @@ def page_simulator() -> str:
         )
     )
     s.append(source("generate_dataset"))
+    if (RESULTS / "simulate_repeat_start.json").exists():
+        rs = load("simulate_repeat_start")
+        s.append(
+            f"## Repeat starts\n\n{rs['question'][0].upper()}{rs['question'][1:]}: "
+            f"`{rs['command']}`.\n"
+        )
+        runs = [
+            ("cold (empty cache)", rs["cold"]),
+            ("warm", rs["warm"]),
+            ("warm, program traced again", rs["warm_without_stored_program"]),
+        ]
+        s.append(
+            table(
+                ["run", "first operating point (s)", "whole run (s)", "CPU (s)", "load"],
+                [
+                    [
+                        name,
+                        num(r["first_operating_point_s"], 1),
+                        num(r["wall_s"], 1),
+                        num(r["cpu_s"], 1),
+                        num(r["load_average_1min"], 1),
+                    ]
+                    for name, r in runs
+                ]
+                + [
+                    [
+                        "`import jaxengine.cli` alone",
+                        "",
+                        num(rs["import_jaxengine_cli"]["wall_s"], 1),
+                        num(rs["import_jaxengine_cli"]["cpu_s"], 1),
+                        "",
+                    ]
+                ],
+            )
+        )
+        w = rs["warm"]["first_operating_point_s"]
+        lim = rs["targets"]["warm_first_operating_point_s_under"]
+        s.append(f"Warm: {num(w, 1)} s (target < {lim:g} s: {met(w < lim)}).\n")
+        s.append(source("simulate_repeat_start"))
     return "\n".join(s)
 
 
@@ -1955,6 +2027,245 @@ def page_fit() -> str:
     return "\n".join(s)
 
 
+# --------------------------------------------------------------------------------------------
+# closed-loop spark control
+
+CONTROLLER_LABELS = {
+    "open_loop_map": "open-loop map",
+    "hand_tuned_pi": "hand-tuned PI (IMC)",
+    "hand_tuned_pi_ma14": "hand-tuned PI, 14-cycle average",
+    "gradient_tuned_pi": "gradient-tuned PI",
+}
+SENSOR_LABELS = {
+    "ideal": "ideal",
+    "pressure": "cylinder pressure (R&W)",
+    "virtual": "virtual (LOLIMOT, flywheel)",
+}
+MBT_MOVED = ("ethanol blend at low load", "rich drift, faster fuel")
+
+
+def control_targets(d: dict) -> dict:
+    """Each target of the spark loop: (what, measured, target, met)."""
+    h = d["held_out"]
+    virt, ideal = h["gradient_tuned_pi/virtual"]["pooled"], h["gradient_tuned_pi/ideal"]["pooled"]
+    open_ = h["open_loop_map/ideal"]["pooled"]
+    hand, tuned = h["hand_tuned_pi/ideal"]["pooled"], ideal
+
+    def tracking(p):  # the whole transient: the change and the settled part
+        return math.sqrt(
+            0.5 * (p["mfb50_mean_rms_deg"] ** 2 + p["transient_mfb50_mean_rms_deg"] ** 2)
+        )
+
+    per = lambda key: {t["transient"]: t for t in h[key]["per_transient"]}
+    gain = [
+        per("gradient_tuned_pi/virtual")[n]["efficiency"]
+        / per("open_loop_map/ideal")[n]["efficiency"]
+        - 1
+        for n in MBT_MOVED
+    ]
+    eff_gap = abs(virt["efficiency"] / ideal["efficiency"] - 1)
+    better = 1 - tracking(tuned) / tracking(hand)
+    cost = d["per_cycle_cost"]["virtual"]
+    g = d.get("gradient_packed", d["gradient"])
+    return {
+        "hold": (
+            "virtual sensor in the loop: MFB50 14-cycle mean to target, RMS, settled (open loop: "
+            f"{num(open_['mfb50_mean_rms_deg'], 2)}°; ideal sensor: {num(ideal['mfb50_mean_rms_deg'], 2)}°)",
+            num(virt["mfb50_mean_rms_deg"], 2) + "°",
+            "≤ 1.0°",
+            virt["mfb50_mean_rms_deg"] <= 1.0,
+        ),
+        "efficiency_ideal": (
+            "indicated efficiency, virtual-sensor loop vs ideal-sensor loop (relative gap)",
+            pct(eff_gap, 2),
+            "≤ 0.2 %",
+            eff_gap <= 0.002,
+        ),
+        "efficiency_open": (
+            "indicated efficiency over the open-loop map where MBT moved ("
+            + ", ".join(MBT_MOVED)
+            + ")",
+            " / ".join(pct(g, 2, sign=True) for g in gain),
+            "≥ +1 %",
+            min(gain) >= 0.01,
+        ),
+        "tuned": (
+            "gradient-tuned vs hand-tuned PI: tracking error lower by (spark activity "
+            f"{num(tuned['spark_activity_deg'], 2)} vs {num(hand['spark_activity_deg'], 2)} °/cycle)",
+            pct(better, 1),
+            "≥ 20 %, activity not higher",
+            better >= 0.2 and tuned["spark_activity_deg"] <= hand["spark_activity_deg"] + 1e-9,
+        ),
+        "cost": (
+            "virtual sensor + controller per cycle: compiled scan / one host call (µs)",
+            f"{num(cost['in_scan_us'], 1)} / {num(cost['single_call_us'], 1)}",
+            "≤ 20",
+            cost["in_scan_us"] <= 20.0,
+        ),
+        "gradient": (
+            f"gradient through a {g['cycles']}-cycle loop / forward loop (`tune_pi`'s packed "
+            f"adjoint; the default recomputing one: {num(d['gradient']['ratio'], 1)}×)",
+            num(g["ratio"], 1) + "×",
+            "≤ 10×",
+            g["ratio"] <= 10.0,
+        ),
+    }
+
+
+def page_control() -> str:
+    d = load("closed_loop")
+    s = ["## Targets (held-out transients)\n"]
+    s.append(
+        table(
+            ["quantity", "measured", "target", "met"],
+            [[w, m, t, met(ok)] for w, m, t, ok in control_targets(d).values()],
+        )
+    )
+    s.append(
+        "Tracking error of the tuned-vs-hand comparison: RMS over the change and the settled part "
+        "of the 14-cycle mean of the true MFB50 to its target.\n"
+    )
+    s.append("## Controllers and sensors\n")
+    rows = []
+    for key, r in d["held_out"].items():
+        c, sname = key.split("/")
+        p = r["pooled"]
+        rows.append(
+            [
+                CONTROLLER_LABELS.get(c, c),
+                SENSOR_LABELS.get(sname, sname),
+                num(p["mfb50_mean_rms_deg"], 2),
+                num(p["transient_mfb50_mean_rms_deg"], 2),
+                num(p["mfb50_rms_deg"], 2),
+                num(p["mfb50_bias_deg"], 2, sign=True),
+                num(p["spark_activity_deg"], 2),
+                pct(p["efficiency"], 2),
+                num(p["estimate_rms_deg"], 2),
+                pct(p["valid_share"], 1),
+            ]
+        )
+    s.append(
+        table(
+            [
+                "controller",
+                "sensor",
+                "MFB50 mean RMS, settled (°)",
+                "MFB50 mean RMS, during the change (°)",
+                "MFB50 RMS per cycle (°)",
+                "bias (°)",
+                "spark activity (°/cycle)",
+                "indicated efficiency",
+                "estimate RMS (°)",
+                "valid estimates",
+            ],
+            rows,
+        )
+    )
+    s.append("### Per held-out transient (settled)\n")
+    keys = [
+        k for k in ("open_loop_map/ideal", "gradient_tuned_pi/ideal", "gradient_tuned_pi/virtual")
+    ]
+    per = {k: {t["transient"]: t for t in d["held_out"][k]["per_transient"]} for k in keys}
+    s.append(
+        table(
+            ["transient"]
+            + [
+                f"{CONTROLLER_LABELS[k.split('/')[0]]}, {SENSOR_LABELS[k.split('/')[1]]}: mean RMS (°) / efficiency"
+                for k in keys
+            ],
+            [
+                [n]
+                + [
+                    f"{num(per[k][n]['mfb50_mean_rms_deg'], 2)} / {pct(per[k][n]['efficiency'], 2)}"
+                    for k in keys
+                ]
+                for n in d["held_out_transients"]
+            ],
+        )
+    )
+    s.append(
+        figure(
+            "closed_loop.png",
+            "One held-out transient: the 14-cycle mean of the true MFB50, the spark and the efficiency",
+        )
+    )
+    v = d["virtual_sensor"]
+    s.append("## The virtual sensor\n")
+    s.append(
+        f"Trained on {v['train_events']:,} events of steady simulated points, tested on "
+        f"{v['test_events']:,} events of other points (seed 2): per-cycle MFB50 error RMS "
+        f"{num(v['rms_deg'], 2)}°, p95 {num(v['p95_abs_deg'], 2)}°, against a spread of the labels "
+        f"of {num(v['label_std_deg'], 1)}° (the mean as a baseline); {pct(v['out_of_region_share'], 1)} "
+        f"out of region; {v['n_models']} local models; {num(v['seconds'], 0)} s to simulate and train. "
+        "The model file is `benchmarks/results/closed_loop_mfb50.eqx` "
+        "(`jaxengine control --sensor` takes it).\n"
+    )
+    m = d["mbt_moved"]
+    s.append("## When MBT moves: MBT seeking\n")
+    s.append(
+        f"{m['cycles']} cycles at 2000 rpm and 0.6 bar; at cycle 10 the fuel burns "
+        f"{pct(m['burn_rate_factor'] - 1, 0)} faster. Means over the second half, cylinder-pressure "
+        "sensor (MBT seeking climbs its p dV over the window):\n"
+    )
+    s.append(
+        table(
+            ["controller", "indicated efficiency", "MFB50 (°)", "spark (°)"],
+            [
+                [
+                    CONTROLLER_LABELS.get(k, "MBT seeking"),
+                    pct(m[k]["efficiency_late"], 2),
+                    num(m[k]["mfb50_late_deg"], 2),
+                    num(m[k]["spark_late_deg"], 2),
+                ]
+                for k in ("open_loop_map", "gradient_tuned_pi", "mbt_seeking")
+            ],
+        )
+    )
+    t = d["tuning"]
+    s.append("## Tuning\n")
+    s.append(
+        f"Adam on `jax.grad` of the loop cost through the simulator, {len(t['history'])} steps on "
+        f"{len(t['transients'])} training transients ({', '.join(t['transients'])}), "
+        f"{num(t['seconds'], 0)} s in all.\n"
+    )
+    s.append(
+        table(
+            ["step", "cost (deg²)", "kp", "ki", "filter constant"],
+            [
+                [
+                    h["step"],
+                    num(h["cost"], 3),
+                    num(h["kp"], 3),
+                    num(h["ki"], 3),
+                    num(h["filter_constant"], 3),
+                ]
+                for h in t["history"]
+            ],
+        )
+    )
+    g = d["gradient"]
+    s.append(
+        f"Gradient cost: a {g['cycles']}-cycle loop runs forward in {num(g['forward_s'], 2)} s and "
+        f"its gradient in {num(g['gradient_s'], 2)} s (compile {num(g['forward_compile_s'], 0)} s / "
+        f"{num(g['gradient_compile_s'], 0)} s). Per cycle, sensor + controller:\n"
+    )
+    s.append(
+        table(
+            ["sensor", "in a compiled scan (µs)", "one host call (µs)"],
+            [
+                [SENSOR_LABELS[k], num(c["in_scan_us"], 1), num(c["single_call_us"], 1)]
+                for k, c in d["per_cycle_cost"].items()
+            ],
+        )
+    )
+    s.append(
+        f"Load average {num(d['load_average_start'], 1)} at the start, {num(d['load_average_end'], 1)} at the end.\n"
+    )
+    s.append(versions(d))
+    s.append(source("closed_loop"))
+    return "\n".join(s)
+
+
 PAGES = {
     "index": ("Benchmarks", page_index),
     "simulator": ("Simulator: throughput, gradients, datasets", page_simulator),
@@ -1964,6 +2275,7 @@ PAGES = {
     "tdnn": ("TDNN pressure sensor", page_tdnn),
     "lolimot": ("LOLIMOT MFB50 sensor", page_lolimot),
     "fit": ("Calibration: crank train and Wiebe laws", page_fit),
+    "control": ("Closed-loop spark control", page_control),
 }
 
 

@@ -70,11 +70,14 @@ def tune_pi(
     step_deg: float = 1.0,
     cost_options: dict | None = None,
     progress=None,
+    solver=None,
 ):
     """Gains (kp, ki, filter constant) of `pi` that lower `loop_cost` on `transients`.
 
     **Returns:** `(tuned_pi, history)`, history a list of dicts (step, cost, kp, ki,
     filter_constant), the best step's gains returned. `progress(step, cost)` is called per step.
+    `solver` defaults to `je.LinearlyImplicitTrapezoid(adjoint="packed")`: this is reverse mode
+    only, where the packed adjoint is the cheapest (benchmarks/gradient_cost.py).
 
     !!! example
         ```python
@@ -91,6 +94,7 @@ def tune_pi(
     keys = jax.random.split(key, len(transients))
     n_cycles = int(burn.shape[1])
     opts = cost_options or {}
+    solver = je.LinearlyImplicitTrapezoid(adjoint="packed") if solver is None else solver
 
     @eqx.filter_jit
     def cost_and_grad(theta, pi):
@@ -110,6 +114,7 @@ def tune_pi(
                     burn_rate_factor=b,
                     observe=observe,
                     step_deg=step_deg,
+                    solver=solver,
                 )
 
             return loop_cost(jax.vmap(one)(sched, burn, keys), **opts)

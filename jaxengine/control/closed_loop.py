@@ -105,12 +105,13 @@ def simulate_closed_loop(
     step_deg: float = 1.0,
     output_step_deg: float = 1.0,
     warmup_cycles: int = 3,
+    solver=None,
 ) -> ClosedLoopResult:
     """Run `n_cycles` cycles with the spark of each chosen by `controller` from the last ones.
 
     **Arguments:**
     - `spec`, `op`, `n_cycles`, `key`, `schedule`, `step_deg`, `output_step_deg`,
-      `warmup_cycles`: as for `je.simulate` (a schedule from `je.maps.ramp` / `hold` /
+      `warmup_cycles`, `solver`: as for `je.simulate` (a schedule from `je.maps.ramp` / `hold` /
       `schedule`; its spark is the controller's to set).
     - `controller`: e.g. `je.control.MFB50PI`, `je.control.OpenLoopMap`.
     - `observe`: `CycleSignals -> Observation` (default `je.control.ideal_sensor(spec)`).
@@ -173,6 +174,7 @@ def simulate_closed_loop(
             step_deg=step_deg,
             output_step_deg=output_step_deg,
             warmup_cycles=warmup_cycles,
+            solver=solver,
             hook=hook,
         ),
     )
