@@ -196,3 +196,38 @@ def test_the_mfb50_sensor_on_records_from_the_speed_alone(tmp_path):
     _error(r, str(simulated), "train on one kind")
     r = _cli("predict", "lolimot", "--model", model, "--data", simulated, "--out", tmp_path / "p")
     _error(r, str(simulated), "not imported records")
+
+
+REAL = Path(__file__).resolve().parents[4] / "shared" / "real-data" / "tue-4gb10" / "E5"
+
+
+@pytest.mark.slow
+def test_real_genset_records(tmp_path):
+    """Six E5 full- and half-load records of the genset train, the next repeat of each state
+    is predicted: the TDNN on the training mean cycle follows the measured cycles."""
+    if not REAL.is_dir():
+        pytest.skip(f"the genset recordings are not at {REAL}")
+    from jaxengine.recording import engine_for_recording, import_recordings, records_dataset
+
+    spec = engine_for_recording(
+        cylinders=1, bore_mm=67, stroke_mm=55, conrod_mm=84, compression_ratio=8.5
+    )
+    names = [f"E5_{load}_load_{i}.txt.gz" for load in ("Full", "Half") for i in (1, 2, 3, 4)]
+    done, errors = import_recordings([REAL / n for n in names], spec)
+    assert not errors and len(done) == 8
+    train, test = tmp_path / "train.h5", tmp_path / "test.h5"
+    je.io.save(train, records_dataset([r for r in done if not r.path.endswith("_4.txt.gz")], spec))
+    je.io.save(test, records_dataset([r for r in done if r.path.endswith("_4.txt.gz")], spec))
+    model, out = tmp_path / "tdnn.eqx", tmp_path / "pred.h5"
+    r = _cli(
+        *("train", "tdnn", "--data", train, "--out", model, "--delays", 400, "--steps", 100),
+        *("--cycle-alpha", 1, "--val-fraction", 0.2, "--reference", "mean"),
+    )
+    assert r.exit_code == 0, r.output
+    r = _cli("predict", "tdnn", "--model", model, "--data", test, "--out", out)
+    assert r.exit_code == 0, r.output
+    with h5py.File(out) as f:
+        valid = f["cycle_valid"][...].astype(bool)
+        t, p = f["pressure_true"][...][valid], f["pressure_pred"][...][valid]
+    assert valid.sum() >= 18
+    assert 1.0 - np.sum((t - p) ** 2) / np.sum((t - t.mean()) ** 2) > 0.9
