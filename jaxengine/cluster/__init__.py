@@ -7,12 +7,14 @@ Needs the `cluster` extra (`pip install 'jaxengine[cluster]'`: Ray, Zarr, xarray
     jaxengine simulate --map big.toml --out run.zarr --ray local     # a local Ray cluster
     jaxengine simulate --map big.toml --out run.zarr --ray 10.0.0.1:6379 --resume
     ```
+
+Several processes (`jax.distributed`): `jaxengine_distributed.initialize(...)` in each, before
+`import jaxengine`; then `data_mesh()` spans the devices of all of them.
 """
 
 from ._distributed import (
     AXIS as AXIS,
     data_mesh as data_mesh,
-    initialize as initialize,
     replicate as replicate,
     shard_records as shard_records,
 )

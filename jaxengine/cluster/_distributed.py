@@ -1,13 +1,12 @@
 """Data parallelism over every device: one `jax.sharding` mesh over the local devices, or over
-the devices of several processes joined by `jax.distributed`.
+the devices of several processes joined by `jax.distributed` (`jaxengine_distributed.initialize`,
+called before `import jaxengine`).
 
 A fit or a training whose loss is a mean over records splits the records along the mesh's one
 axis; `jax.jit` then computes each device's share and sums the gradients across devices (and
 processes) itself, so the same code runs on one CPU, on the cores of a machine and on a cluster.
 """
 
-import socket
-import time
 from typing import Any
 
 import jax
@@ -18,61 +17,6 @@ from ._ray import ClusterError
 
 
 AXIS = "data"
-COORDINATOR_TIMEOUT_S = 60.0
-
-
-def _wait_for(host: str, port: int, timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        try:
-            socket.create_connection((host, port), timeout=1.0).close()
-            return
-        except OSError as e:
-            if time.monotonic() > deadline:
-                raise ClusterError(
-                    f"coordinator {host}:{port}: nothing answered for {timeout_s:g} s "
-                    f"({e.strerror or e}); start process 0 first (it hosts the coordinator), "
-                    "give every process the same coordinator address, or raise timeout_s"
-                ) from None
-            time.sleep(0.2)
-
-
-def initialize(
-    coordinator: str,
-    num_processes: int,
-    process_id: int,
-    *,
-    timeout_s: float = COORDINATOR_TIMEOUT_S,
-) -> None:
-    """Join `num_processes` processes with `jax.distributed` (process 0 hosts the coordinator
-    at `coordinator`, "host:port"); afterwards `jax.devices()` lists the devices of all of them.
-
-    A process other than 0 waits at most `timeout_s` (s) for the coordinator, then raises
-    `ClusterError` naming it, instead of waiting in jax for minutes.
-
-    !!! example
-        ```python
-        from jaxengine.cluster import initialize
-        # on each of two machines (or processes), with its own process_id:
-        # initialize("10.0.0.1:1234", num_processes=2, process_id=0)
-        ```
-    """
-    host, _, port = coordinator.rpartition(":")
-    if not host or not port.isdigit():
-        raise ClusterError(f"coordinator {coordinator!r}: give host:port, e.g. 127.0.0.1:1234")
-    if not 0 <= int(process_id) < int(num_processes):
-        raise ClusterError(
-            f"process_id {process_id}: must be in 0..{int(num_processes) - 1} (num_processes "
-            f"{num_processes})"
-        )
-    if int(process_id) != 0:
-        _wait_for(host, int(port), timeout_s)
-    jax.distributed.initialize(
-        coordinator_address=coordinator,
-        num_processes=int(num_processes),
-        process_id=int(process_id),
-        initialization_timeout=max(1, int(timeout_s)),
-    )
 
 
 def data_mesh(devices=None) -> Mesh:
