@@ -11,6 +11,9 @@ Output HDF5 (one dataset per name, leading axis the operating point):
 | `heat_release_fraction` | [n_ops, C, n_cyl] | total over the expected heat |
 | `energy_fraction` | [n_ops, C, n_cyl] | energy balance of the event (what `misfire_pred` scores) |
 | `misfire_true`, `misfire_pred`, `abnormal_pred`, `valid` | [n_ops, C, n_cyl] | uint8 flags |
+| `pmax_true`, `pmax_pred`, `imep_true`, `imep_pred` | [n_ops, C, n_cyl] | Pa, per cycle |
+| `pmax_deg_true`, `pmax_deg_pred`, `mfb50_true`, `mfb50_pred` | [n_ops, C, n_cyl] | deg |
+| `cycle_valid` | [n_ops, C, n_cyl] | uint8, `valid` under the name every `predict` file uses |
 | `invalid_reason` | [n_ops, C, n_cyl] | uint8: 0 valid, else a code of `invalid_reasons` |
 | `ops/<field>` | [n_ops] | the operating points |
 
@@ -86,6 +89,20 @@ def invalid_reasons(obs):
     return code
 
 
+def _labels(pressure, theta, volume):
+    """Per-cycle peak, its angle, IMEP and MFB50 [n_ops, C, n_cyl] of pressure [.., S] (Pa)."""
+    import numpy as np
+
+    from jaxengine.cli.prediction_file import cycle_labels
+
+    p = np.asarray(pressure, np.float64)
+    out = {}
+    for c in range(p.shape[2]):
+        for k, v in cycle_labels(p[:, :, c].reshape(-1, p.shape[-1]), theta, volume[c]).items():
+            out.setdefault(k, np.full(p.shape[:3], np.nan))[:, :, c] = v.reshape(p.shape[:2])
+    return out
+
+
 def _observe(data, out, mode, overwrite, online=False):
     import h5py
     import numpy as np
@@ -97,6 +114,12 @@ def _observe(data, out, mode, overwrite, online=False):
         raise ValueError(f"{data}: no such file")
     check_output(out, overwrite)
     ds = je.io.load(data)
+    if isinstance(ds.result, je.io.MeasuredResult):
+        raise ValueError(
+            f"{data}: imported records; the observer needs each cycle's combustion law and the "
+            "intake pressure, which a record does not hold: observe simulated datasets (the "
+            "TDNN and the MFB50 sensor take records: `jaxengine predict tdnn|lolimot`)"
+        )
     if ds.spec is None:
         raise ValueError(f"{data}: the dataset holds no engine spec")
     if "wheel" not in ds.sensors:
@@ -145,6 +168,11 @@ def _observe(data, out, mode, overwrite, online=False):
         f["misfire_pred"] = np.asarray(obs.misfire).astype(np.uint8)
         f["abnormal_pred"] = np.asarray(obs.abnormal).astype(np.uint8)
         f["valid"] = valid.astype(np.uint8)
+        f["cycle_valid"] = valid.astype(np.uint8)
+        vol = np.asarray(res.volume).reshape(-1, n_cyl, n_s)[0]
+        for side, p in (("true", res.pressure), ("pred", obs.pressure)):
+            for k, v in _labels(p, f["crank_angle_deg"][...], vol).items():
+                f[f"{k}_{side}"] = v
         f["invalid_reason"] = reason
         for field in ("speed_rpm", "intake_pressure_bar", "spark_advance_deg"):
             f[f"ops/{field}"] = np.asarray(getattr(ds.ops, field))
