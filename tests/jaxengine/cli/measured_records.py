@@ -13,7 +13,7 @@ SPEC = engine_for_recording(
 )
 
 
-def _record(n_cycles, rpm, step_deg, seed, gain, n_teeth):
+def _record(n_cycles, rpm, step_deg, seed, gain, n_teeth, wheel=(60, 2)):
     rng = np.random.default_rng(seed)
     theta = np.arange(-360.0, 360.0, step_deg)
     g = SPEC.geometry
@@ -33,9 +33,12 @@ def _record(n_cycles, rpm, step_deg, seed, gain, n_teeth):
     dt = np.deg2rad(step_deg) / omega.ravel()
     t = np.r_[0.0, np.cumsum(dt[:-1])]
     time = t.reshape(n_cycles, -1)
-    # a 60-2 wheel on cylinder 1's axis, its teeth every 6 deg but the gap's two
-    teeth = np.arange(ang[0], ang[-1], 6.0)
-    teeth = teeth[(np.round((teeth - ang[0]) / 6.0) % 60) < 58][:n_teeth]
+    # a gap wheel (60-2) on cylinder 1's axis, a tooth every pitch but the gap's
+    positions, missing = wheel
+    pitch = 360.0 / positions
+    teeth = np.arange(ang[0], ang[-1], pitch)
+    teeth = teeth[(np.round((teeth - ang[0]) / pitch) % positions) < positions - missing]
+    teeth = teeth[:n_teeth]
     tooth_time = np.interp(teeth, ang, t)
     rec = je.io.MeasuredResult.empty(
         n_cycles=n_cycles, n_cyl=1, crank_angle_deg=theta, n_teeth=n_teeth
@@ -69,11 +72,20 @@ def _record(n_cycles, rpm, step_deg, seed, gain, n_teeth):
 
 
 def measured_dataset(
-    n_records=2, n_cycles=12, rpm=3000.0, step_deg=1.0, rate_hz=100e3, seed=0, gain=2.6e6
+    n_records=2,
+    n_cycles=12,
+    rpm=3000.0,
+    step_deg=1.0,
+    rate_hz=100e3,
+    seed=0,
+    gain=2.6e6,
+    wheel=(60, 2),
 ):
     """A `je.io.Dataset` of `n_records` imported records (each `n_cycles` cycles)."""
-    n_teeth = int(n_cycles * 116 + 8)
-    items = [_record(n_cycles, rpm, step_deg, seed + i, gain, n_teeth) for i in range(n_records)]
+    n_teeth = int(n_cycles * 2 * wheel[0] + 8)
+    items = [
+        _record(n_cycles, rpm, step_deg, seed + i, gain, n_teeth, wheel) for i in range(n_records)
+    ]
     stack = lambda cls, xs: cls(
         **{k: np.stack([getattr(x, k) for x in xs]) for k in cls.__dataclass_fields__}
     )

@@ -93,12 +93,15 @@ def test_predict_writes_every_cycle_on_the_crank_angle_grid(records, tmp_path):
     assert err("pmax") < 1e5 and err("pmax_deg") < 1.0 and err("mfb50") < 1.0
 
 
-def test_a_model_refuses_another_recording_rate_and_grid(records, tmp_path):
+def test_a_model_refuses_another_recording_rate_wheel_and_grid(records, tmp_path):
     d, _, _, model, on_mean = records
     out = tmp_path / "p.h5"
     slow = save(tmp_path / "slow.h5", rate_hz=50e3)
     r = _cli("predict", "tdnn", "--model", model, "--data", slow, "--out", out)
     _error(r, "recording_rate_hz 100000", "has recording_rate_hz 50000", str(model))
+    other = save(tmp_path / "36-1.h5", wheel=(36, 1))
+    r = _cli("predict", "tdnn", "--model", model, "--data", other, "--out", out)
+    _error(r, "trained for wheel 60-2", "has wheel 36-1")
     fine = save(tmp_path / "fine.h5", step_deg=0.5)
     r = _cli("predict", "tdnn", "--model", on_mean, "--data", fine, "--out", out)
     _error(r, "crank_step_deg 1", "has crank_step_deg 0.5")
