@@ -155,6 +155,7 @@ def reference_child(ops_file: str, n_cycles: int) -> dict:
         "run_s": round(total_run_s, 2),
         "cycles": total_cycles,
         "cycles_per_s": round(total_cycles / total_run_s, 1),
+        "load_average_1min_end": round(os.getloadavg()[0], 2),
     }
 
 
@@ -295,6 +296,7 @@ def main():
     import jax
 
     import jaxengine as je
+    from jaxengine.cli.simulate_run import default_batch_size
 
     cycles = n_ops * n_cycles
     steady = warm.pop("_later_points") * n_cycles / warm.pop("_after_s")
@@ -321,7 +323,7 @@ def main():
         "step_deg": float(np.max(steps)),
         "step_rule": {str(float(s)): int(np.sum(steps == s)) for s in np.unique(steps)},
         "output_step_deg": 1.0,
-        "lanes": je.maps.LANES,
+        "lanes": default_batch_size(n_cycles, args.devices) // args.devices,  # per device
         "batches": warm["batches"],
         "stored_result_fields": stored,
         "stored_sensor_fields": sensors,
@@ -337,6 +339,9 @@ def main():
         "recorded_cycles_per_s_steady": round(steady, 1),
         "simulate_throughput_same_points": ref,
         "ratio_to_simulate_throughput": round(steady / ref["cycles_per_s"], 3),
+        "ratio_note": "the two ran one after the other on a shared machine: compare the loads "
+        "(load_average_1min_end of the warm run, load_average_1min_reference)",
+        "load_average_1min_reference": ref["load_average_1min_end"],
         "file_bytes": size,
         **base,
         "load_average_1min_start_end": [round(load_start, 2), round(os.getloadavg()[0], 2)],

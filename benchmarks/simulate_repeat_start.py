@@ -7,8 +7,9 @@ compilation cache of its own (JAXENGINE_CACHE_DIR in a temporary folder):
 1. cold: an empty cache (traces, compiles, writes the traced program and the executable);
 2. warm: the same command again (reads the traced program, `je.maps.StoredProgram`, and the
    executable);
-3. warm without the traced program (JAXENGINE_NO_PROGRAM_CACHE=1: the executable from the
-   cache, the program traced and lowered again), the state before programs were kept.
+3. without the traced program (JAXENGINE_NO_PROGRAM_CACHE=1), twice: the second run has its
+   executable from the cache but traces and lowers the program again, the state before programs
+   were kept.
 
 "First operating point": the first batch written to the file (JAXENGINE_TIMINGS), from the
 subprocess's start; the small map's compute is a fraction of a second of it. `import jaxengine.cli`
@@ -88,9 +89,11 @@ def main():
     print("cold", out["cold"], flush=True)
     out["warm"] = run_cli(args, env, timings)
     print("warm", out["warm"], flush=True)
-    out["warm_without_stored_program"] = run_cli(
-        args, {**env, "JAXENGINE_NO_PROGRAM_CACHE": "1"}, timings
-    )
+    # Without the stored program the jitted batch is another executable: its first run fills the
+    # cache, the second is the state before programs were kept.
+    plain = {**env, "JAXENGINE_NO_PROGRAM_CACHE": "1"}
+    out["cold_without_stored_program"] = run_cli(args, plain, timings)
+    out["warm_without_stored_program"] = run_cli(args, plain, timings)
     print("warm, program traced again", out["warm_without_stored_program"], flush=True)
     out["load_average_at_end"] = [round(x, 2) for x in os.getloadavg()]
     out["targets"] = {"warm_first_operating_point_s_under": 5.0}

@@ -505,7 +505,7 @@ def page_simulator() -> str:
                     )
                     + f" / {ds['output_step_deg']:g}",
                 ],
-                ["lanes per batch, batches", f"{ds['lanes']}, {ds['batches']}"],
+                ["lanes (per device), batches", f"{ds['lanes']}, {ds['batches']}"],
                 ["stored result fields", ", ".join(f"`{x}`" for x in ds["stored_result_fields"])],
                 ["stored sensor fields", ", ".join(f"`{x}`" for x in ds["stored_sensor_fields"])],
                 ["file size", f"{ds['file_bytes'] / 1e9:.2f} GB"],
@@ -533,7 +533,8 @@ def page_simulator() -> str:
                             "jaxengine simulate / bare simulator",
                             f"{pct(ds['ratio_to_simulate_throughput'], 0)} (target ≥ "
                             f"{pct(ds['targets']['ratio_at_least'], 0)}: "
-                            f"{met(ds['ratio_to_simulate_throughput'] >= ds['targets']['ratio_at_least'])})",
+                            f"{met(ds['ratio_to_simulate_throughput'] >= ds['targets']['ratio_at_least'])})"
+                            + (f"; {ds['ratio_note']}" if "ratio_note" in ds else ""),
                         ],
                     ]
                     if "ratio_to_simulate_throughput" in ds
