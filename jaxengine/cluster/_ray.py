@@ -71,6 +71,9 @@ def connect(address: str | None, *, num_cpus: int | None = None) -> bool:
     # Ray starts its processes by fork and exec, which JAX's fork warning does not tell apart.
     warnings.filterwarnings("ignore", message="os.fork", category=RuntimeWarning)
     if address in (None, "", "local"):
+        # The local workers inherit this environment: a runtime_env would start each worker
+        # through Ray's agent instead, tens of seconds more on a loaded machine.
+        os.environ.update(worker_env())
         ray.init(num_cpus=num_cpus, **kw)
         return True
     if address != "auto":
@@ -91,8 +94,11 @@ def worker_env() -> dict[str, str]:
     env = {"JAX_ENABLE_X64": "1" if jax.config.jax_enable_x64 else "0"}
     env["JAX_PLATFORMS"] = jax.default_backend()
     n = jax.local_device_count()
-    if jax.default_backend() == "cpu" and n > 1:
-        env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={n}"
+    flags = os.environ.get("XLA_FLAGS", "")
+    if jax.default_backend() == "cpu" and n > 1 and "device_count" not in flags:
+        env["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+    elif flags:
+        env["XLA_FLAGS"] = flags
     cache = jax.config.jax_compilation_cache_dir
     if cache:
         env["JAX_COMPILATION_CACHE_DIR"] = str(cache)
@@ -178,11 +184,12 @@ def run_on_ray(
         ```
     """
     ray = _ray()
+    inherit = address in (None, "", "local") and not ray.is_initialized()
     started = connect(address, num_cpus=num_cpus)
     try:
-        task = ray.remote(max_retries=MAX_RETRIES, num_cpus=1)(_task).options(
-            runtime_env={"env_vars": worker_env()}
-        )
+        task = ray.remote(max_retries=MAX_RETRIES, num_cpus=1)(_task)
+        if not inherit:  # workers of another machine or of a cluster started elsewhere
+            task = task.options(runtime_env={"env_vars": worker_env()})
         workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
         window = in_flight or 2 * workers
         all_ops = jax.tree.map(jnp.atleast_1d, ops)  # as iterate_batches takes them
