@@ -194,6 +194,14 @@ def test_the_mfb50_sensor_on_records_from_the_speed_alone(tmp_path):
     bad, _ = _uncalibrated(tmp_path / "bad.h5")
     r = _cli("predict", "lolimot", "--model", model, "--data", bad, "--out", tmp_path / "p.h5")
     _error(r, "record 1 (run1.txt)", "gain not calibrated", "--uncalibrated")
+    r = _cli(
+        *("predict", "lolimot", "--model", model, "--data", bad, "--out", tmp_path / "p.h5"),
+        "--uncalibrated",
+    )
+    assert r.exit_code == 0, r.output
+    with h5py.File(tmp_path / "p.h5") as f:  # the speed needs no calibration, the labels do
+        assert f.attrs["unit_true"] == "V" and np.isnan(f["mfb50_true"][...]).all()
+        assert np.isfinite(f["mfb50_pred"][...]).sum() >= 20
     simulated = Path(__file__).resolve().parents[2] / "data" / "v0_1" / "dataset_si1cyl.h5"
     r = _cli("train", "lolimot", "--data", train, "--data", simulated, "--out", tmp_path / "m")
     _error(r, str(simulated), "train on one kind")
