@@ -41,8 +41,8 @@ def validation_rmse(pred, label, usable, held_out, points: Sequence[Hashable]) -
     """RMSE (deg) on the held-out, usable cycles of the sensor (`"model"`), B0 and B1.
 
     **Arguments:** `pred`, `label` [n_ops, C, n_cyl] (deg), `usable` [n_ops, C, n_cyl] (finite,
-    not misfired), `held_out` [C] or [n_ops, C] (`split_cycles`), `points` [n_ops] the nominal operating point
-    of each (records of the same point share B1).
+    not misfired), `held_out` [C] or [n_ops, C] (`split_cycles`), `points` [n_ops] the nominal
+    operating point of each (records of the same point share B1).
 
     !!! example
         ```python
