@@ -123,4 +123,5 @@ def simulate(
         )
     if misfire is not None:
         misfire = jnp.broadcast_to(jnp.asarray(misfire, float), (static.n_cycles, spec.n_cylinders))
-    return scan_cycles(spec, op, key, wiebe, misfire, schedule, solver, static, hook)
+    # with a hook: (SimResult, hook outputs), as documented above
+    return scan_cycles(spec, op, key, wiebe, misfire, schedule, solver, static, hook)  # pyright: ignore[reportReturnType]
