@@ -7,7 +7,8 @@ nominal fuel, 308 K intake and a stoichiometric injector; `je.control.calibrate_
 Controllers: that map alone; a hand-tuned integral loop (IMC for the plant MFB50 = -spark +
 disturbance with one cycle of delay, closed-loop time constant 5 cycles: ki = 1 - e^(-1/5),
 kp = 0); the same with the paper's 14-cycle averaging; the gains tuned by `fit.control.tune_pi`
-on the five training transients (ideal sensor), starting from the hand-tuned ones; and MBT
+on the five training transients (ideal sensor), starting from kp 0.05, ki 0.3 and a filter
+constant of 0.5 (inside the sigmoid's range: at 1 its gradient vanishes); and MBT
 seeking on a longer run (on the cylinder-pressure sensor, whose work estimate is the p dV of the
 window; the synthetic torque has no such scale: its mean over a cycle is zero). Sensors: ideal
 (the true MFB50), cylinder pressure (R&W), and the virtual one: LOLIMOT on in-loop synthetic
@@ -38,6 +39,9 @@ from fit.control import held_out_transients, stack, training_transients
 
 HERE = Path(__file__).resolve().parent
 TARGET = 8.0
+# The tuning's weight on the squared spark change: the target asks for no more spark activity
+# than the hand-tuned loop, so effort weighs as much as tracking.
+EFFORT_WEIGHT = 1.0
 
 
 def run_set(spec, ctrl, transients, observe, seed):
@@ -246,6 +250,11 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument(
+        "--keep-timings",
+        action="store_true",
+        help="take the per-cycle cost and gradient sections from the existing JSON",
+    )
+    ap.add_argument(
         "--rerun",
         default=None,
         help="comma list of cost,gradient: rerun those sections with the saved map, gains and "
@@ -255,6 +264,8 @@ def main():
     spec = je.presets.get("dmb-i4")
     if args.rerun:
         return rerun(spec, args.rerun.split(","))
+    earlier = HERE / "results" / ("closed_loop_quick.json" if args.quick else "closed_loop.json")
+    kept = json.loads(earlier.read_text()) if args.keep_timings else {}
     out = {
         "engine": "dmb-i4",
         "step_deg": 1.0,
@@ -286,11 +297,12 @@ def main():
     t0 = time.perf_counter()
     tuned, history = fit.control.tune_pi(
         spec,
-        eqx.tree_at(lambda c: c.kp, hand, jnp.asarray(0.05)),
+        je.control.MFB50PI(smap, kp=0.05, ki=0.3, target_mfb50_deg=TARGET, filter_constant=0.5),
         train,
         key=jax.random.key(7),
-        steps=4 if args.quick else 12,
+        steps=4 if args.quick else 10,
         observe=ideal,
+        cost_options={"effort_weight": EFFORT_WEIGHT},
         progress=lambda i, c: print(f"tune step {i}: cost {c:.3f}", flush=True),
     )
     out["tuning"] = {
@@ -320,11 +332,19 @@ def main():
     out["held_out"] = results
     out["held_out_transients"] = [t.name for t in held]
     stem = "closed_loop_quick" if args.quick else "closed_loop"
-    save = lambda: (HERE / "results" / f"{stem}.json").write_text(json.dumps(out, indent=1))
+    path_json = HERE / "results" / f"{stem}.json"
+    save = lambda: path_json.write_text(json.dumps(out, indent=1))
     figure(batches, held, HERE / "results" / f"{stem}.png")
     save()  # the loop figures are kept if a later section fails
     out["mbt_moved"] = mbt_run(spec, smap, tuned, sensors["pressure"], args.quick)
     print("mbt", out["mbt_moved"], flush=True)
+    if args.keep_timings:  # the timings of the last run (its gains do not enter them)
+        for k in ("per_cycle_cost", "gradient", "gradient_packed", "rerun"):
+            out[k] = kept[k]
+        out["timings_kept_from_an_earlier_run"] = True
+        out["load_average_end"] = os.getloadavg()[0]
+        save()
+        return
     out["per_cycle_cost"] = per_cycle_cost(spec, tuned, sensors, held)
     print("cost", out["per_cycle_cost"], flush=True)
     out["gradient"] = gradient_cost(spec, tuned, 100 if args.quick else 500)

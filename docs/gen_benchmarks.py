@@ -2259,6 +2259,13 @@ def page_control() -> str:
             ],
         )
     )
+    if d.get("timings_kept_from_an_earlier_run"):
+        r = d["rerun"]
+        s.append(
+            "The per-cycle cost and the gradient come from a separate run of the same code "
+            f"(`--rerun cost,gradient`, load average {num(r['load_average_start'], 1)} to "
+            f"{num(r['load_average_end'], 1)}).\n"
+        )
     s.append(
         f"Load average {num(d['load_average_start'], 1)} at the start, {num(d['load_average_end'], 1)} at the end.\n"
     )
