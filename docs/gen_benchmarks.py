@@ -602,6 +602,44 @@ def page_simulator() -> str:
         lim = rs["targets"]["warm_first_operating_point_s_under"]
         s.append(f"Warm: {num(w, 1)} s (target < {lim:g} s: {met(w < lim)}).\n")
         s.append(source("simulate_repeat_start"))
+    s.append(_device_section())
+    return "\n".join(s)
+
+
+def _device_section() -> str:
+    """`benchmarks/device_throughput.py`: one device, every platform it has been run on."""
+    found = sorted(RESULTS.glob("device_throughput_*.json"))
+    s = ["## One device: CPU and GPU\n"]
+    s.append(
+        "`benchmarks/device_throughput.py` runs dmb-i4 batches of 10^4 to 10^6 recorded cycles "
+        "(float32, 1° steps, 10 cycles a point) on one device, a GPU where jax has one "
+        '(`pip install -e ".[cuda]"`). Target on one H100: ≥ 100,000 cycles/s. '
+        + (
+            ""
+            if any("gpu" in f.name or "cuda" in f.name for f in found)
+            else "**The GPU figure is not yet measured**: no GPU was available; the CPU rows are the "
+            "same script on this machine."
+        )
+        + "\n"
+    )
+    rows = []
+    for f in found:
+        d = json.loads(f.read_text())
+        for r in d["runs"]:
+            rows.append(
+                [
+                    d["device"],
+                    f"{r['recorded_cycles']:,}",
+                    num(r["cycles_per_s"], 0),
+                    num(r["compile_s"], 1),
+                    num(d["load_average_start"], 1),
+                ]
+            )
+    if rows:
+        s.append(
+            table(["device", "recorded cycles", "cycles/s", "compile (s)", "load average"], rows)
+        )
+        s.append(source(*[f.stem for f in found]))
     return "\n".join(s)
 
 
