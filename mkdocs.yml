@@ -74,6 +74,8 @@ nav:
       - guide/index.md
       - Simulate an engine and a map: guide/simulate.md
       - Datasets and file formats: guide/datasets.md
+      - Beyond one machine (Ray, Zarr, jax.distributed): guide/cluster.md
+      - "Cost growth: cycles, cylinders, resolution, parameters": guide/cost.md
       - Sensor models: guide/sensors.md
       - Analyse a pressure trace: guide/analysis.md
       - Real recordings: guide/real_recordings.md
@@ -97,6 +99,7 @@ nav:
       - jaxengine.maps: api/maps.md
       - jaxengine.control: api/control.md
       - jaxengine.io: api/io.md
+      - jaxengine.cluster: api/cluster.md
       - jaxengine.recording: api/recording.md
       - jaxengine.presets: api/presets.md
       - jaxengine.cli: api/cli.md
