@@ -117,3 +117,21 @@ def test_killed_worker_and_split_batches_give_the_single_process_file(tmp_path, 
         for n in names:
             if n != "spec":
                 np.testing.assert_array_equal(np.asarray(z[n][...]), f[n][()], err_msg=n)
+
+
+def test_ray_batches_are_those_of_one_process_on_what_is_pending():
+    """A resumed run's pending points, grouped by the speed's step and cut into batches as
+    run_batches cuts them (so each task runs the single-process program)."""
+    import jaxengine as je
+    from jaxengine.cli.simulate_ray import plan_batches
+
+    ops = je.maps.grid(speed_rpm=[1500.0, 2500.0], afr=[13.0, 14.0, 15.0])  # 1500 rpm: 0.5 deg
+    slow = np.flatnonzero(np.asarray(ops.speed_rpm) < 2000)
+    pending = np.array([0, 1, 3, 4, 5])
+    batches = plan_batches(ops, pending, n_cycles=2, batch_size=2, options={})
+    got = sorted((o["step_deg"], tuple(int(i) for i in idx)) for o, idx in batches)
+    want_slow = [int(i) for i in pending if i in slow]
+    want_fast = [int(i) for i in pending if i not in slow]
+    want = [(0.5, tuple(want_slow[k : k + 2])) for k in range(0, len(want_slow), 2)]
+    want += [(1.0, tuple(want_fast[k : k + 2])) for k in range(0, len(want_fast), 2)]
+    assert got == sorted(want)
