@@ -105,7 +105,9 @@ class DatasetWriter:
         self.zarr = _zarr.is_zarr_path(self.path)
         if os.path.exists(self.path):
             if self.zarr:  # a folder that is not ours is neither resumed nor deleted
-                _zarr.check_ours(self.path, action="it is neither resumed nor replaced")
+                _zarr.check_ours(
+                    self.path, action="it is left as it is: move it or choose another --out"
+                )
             if resume:
                 self._check_resumable()
                 self.exists = True

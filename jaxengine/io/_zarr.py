@@ -74,18 +74,18 @@ def is_zarr_dataset(path: str) -> bool:
 
 
 def check_ours(path: str, *, action: str) -> None:
-    """DatasetError unless `path` is a jaxengine Zarr store; `action` says what was refused."""
+    """DatasetError unless `path` is a jaxengine Zarr store; `action` says what happens instead."""
     if not is_zarr_dataset(path):
         what = "a folder" if os.path.isdir(path) else "a file"
         raise DatasetError(
             f"{path}: {what} but not a jaxengine Zarr store (no zarr.json with "
-            f"format='{FORMAT}'); it is left as it is, so {action}: move it or choose another --out"
+            f"format='{FORMAT}'); {action}"
         )
 
 
 def remove(path: str) -> None:
     """Delete the jaxengine Zarr store at `path`; anything else there is refused, not deleted."""
-    check_ours(path, action="it is not replaced")
+    check_ours(path, action="it is not deleted: remove it yourself if it should go")
     shutil.rmtree(path)
 
 
@@ -234,7 +234,7 @@ def open_store(path: str):
     zarr = _zarr()
     if not os.path.isdir(path):
         raise DatasetError(f"{path}: no such Zarr store")
-    check_ours(path, action="it is not read")
+    check_ours(path, action="give a store that jaxengine simulate or je.io.save wrote")
     try:
         root = zarr.open_group(path, mode="r", use_consolidated=False)
     except Exception as e:
