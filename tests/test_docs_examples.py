@@ -66,6 +66,7 @@ SLOW = (
     "calibrate_spark_map(",
     "tune_pi(",
     "jaxengine control",
+    "run_on_ray(",
 )
 
 FENCE = re.compile(

@@ -72,9 +72,20 @@ def connect(address: str | None, *, num_cpus: int | None = None) -> bool:
     warnings.filterwarnings("ignore", message="os.fork", category=RuntimeWarning)
     if address in (None, "", "local"):
         # The local workers inherit this environment: a runtime_env would start each worker
-        # through Ray's agent instead, tens of seconds more on a loaded machine.
-        os.environ.update(worker_env())
-        ray.init(num_cpus=num_cpus, **kw)
+        # through Ray's agent instead, tens of seconds more on a loaded machine. Ray's processes
+        # take it at init; this process gets its own back (its later subprocesses must not
+        # inherit, e.g., JAX_ENABLE_X64).
+        env = worker_env()
+        saved = {k: os.environ.get(k) for k in env}
+        os.environ.update(env)
+        try:
+            ray.init(num_cpus=num_cpus, **kw)
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
         return True
     if address != "auto":
         _reachable(address)
