@@ -134,7 +134,9 @@ def test_simulate_into_zarr_is_bit_identical_to_hdf5(tmp_path, monkeypatch):
     assert r.exit_code == 0, r.output
     r = _cli(*SMALL, "--out", tmp_path / "b.zarr")
     assert r.exit_code == 0, r.output
-    assert "b.zarr: means over cycles" in r.output  # the summary table of the store
+    # the summary table of the store (rich wraps its title at the terminal's width)
+    text = " ".join(r.output.split())
+    assert "b.zarr: means over cycles" in text, r.output
     import zarr
 
     z = zarr.open_group(tmp_path / "b.zarr", mode="r")
