@@ -47,26 +47,8 @@ EFFORT_WEIGHT = 1.0
 def run_set(spec, ctrl, transients, observe, seed):
     sched, burn = stack(transients)
     keys = jax.random.split(jax.random.key(seed), len(transients))
-    n = int(burn.shape[1])
-
-    @eqx.filter_jit
-    def go(ctrl, observe, sched, burn, keys):
-        def one(s, b, k):
-            first = jax.tree_util.tree_map(lambda x: x[0], s)
-            return je.simulate_closed_loop(
-                spec,
-                first,
-                ctrl,
-                n_cycles=n,
-                key=k,
-                schedule=s,
-                burn_rate_factor=b,
-                observe=observe,
-            )
-
-        return jax.vmap(one)(sched, burn, keys)
-
-    return jax.device_get(go(ctrl, observe, sched, burn, keys))
+    go = eqx.filter_jit(fit.control.run_transients)
+    return jax.device_get(go(spec, ctrl, sched, burn, keys, observe=observe))
 
 
 def scores(batch, transients):

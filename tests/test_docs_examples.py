@@ -65,6 +65,7 @@ SLOW = (
     "simulate_closed_loop(",
     "calibrate_spark_map(",
     "tune_pi(",
+    "run_transients(",
     "jaxengine control",
     "run_on_ray(",
 )

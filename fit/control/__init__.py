@@ -2,7 +2,7 @@
 
 - `transients`: the speed, load, fuel, temperature and injector transients, for tuning and for
   held-out scoring.
-- `tuning`: `loop_cost` and `tune_pi`.
+- `tuning`: `run_transients`, `loop_cost` and `tune_pi`.
 """
 
 from .transients import (
@@ -12,4 +12,8 @@ from .transients import (
     training_transients as training_transients,
     transient as transient,
 )
-from .tuning import loop_cost as loop_cost, tune_pi as tune_pi
+from .tuning import (
+    loop_cost as loop_cost,
+    run_transients as run_transients,
+    tune_pi as tune_pi,
+)

@@ -47,6 +47,44 @@ def loop_cost(
     return tracking + effort_weight * effort + knock_weight * knock
 
 
+def run_transients(
+    spec, controller, schedules, burn_rate_factors, keys, *, observe=None, step_deg=1.0, solver=None
+):
+    """`je.simulate_closed_loop` over stacked transients (`stack`), vmapped: a batched
+    `ClosedLoopResult` [n_transients, ...]; each warms up at its schedule's first point.
+
+    !!! example
+        ```python
+        import jax, jax.numpy as jnp, jaxengine as je, fit
+        spec = je.presets.get("si-1cyl")
+        smap = je.control.SparkMap(jnp.array([2000.0]), jnp.array([0.6]), jnp.array([[20.0]]))
+        ts = [fit.control.transient("faster fuel", n_cycles=4, onset=1, ramp=1,
+                                    burn_rate_factor=(1.0, 1.2))]
+        sched, burn = fit.control.stack(ts)
+        runs = fit.control.run_transients(spec, je.control.MFB50PI(smap), sched, burn,
+                                          jax.random.split(jax.random.key(0), 1))
+        ```
+    """
+    n_cycles = int(burn_rate_factors.shape[1])
+
+    def one(s, b, k):
+        first = jax.tree_util.tree_map(lambda x: x[0], s)
+        return je.simulate_closed_loop(
+            spec,
+            first,
+            controller,
+            n_cycles=n_cycles,
+            key=k,
+            schedule=s,
+            burn_rate_factor=b,
+            observe=observe,
+            step_deg=step_deg,
+            solver=solver,
+        )
+
+    return jax.vmap(one)(schedules, burn_rate_factors, keys)
+
+
 def _gains(theta):
     return jax.nn.softplus(theta[0]), jax.nn.sigmoid(theta[1]), jax.nn.sigmoid(theta[2])
 
@@ -92,7 +130,6 @@ def tune_pi(
     """
     sched, burn = stack(transients)
     keys = jax.random.split(key, len(transients))
-    n_cycles = int(burn.shape[1])
     opts = cost_options or {}
     solver = je.LinearlyImplicitTrapezoid(adjoint="packed") if solver is None else solver
 
@@ -102,22 +139,10 @@ def tune_pi(
             kp, ki, alpha = _gains(theta)
             ctrl = eqx.tree_at(lambda c: (c.kp, c.ki, c.filter_constant), pi, (kp, ki, alpha))
 
-            def one(s, b, k):
-                first = jax.tree_util.tree_map(lambda x: x[0], s)
-                return je.simulate_closed_loop(
-                    spec,
-                    first,
-                    ctrl,
-                    n_cycles=n_cycles,
-                    key=k,
-                    schedule=s,
-                    burn_rate_factor=b,
-                    observe=observe,
-                    step_deg=step_deg,
-                    solver=solver,
-                )
-
-            return loop_cost(jax.vmap(one)(sched, burn, keys), **opts)
+            runs = run_transients(
+                spec, ctrl, sched, burn, keys, observe=observe, step_deg=step_deg, solver=solver
+            )
+            return loop_cost(runs, **opts)
 
         return jax.value_and_grad(cost)(theta)
 
