@@ -165,6 +165,11 @@ def _control(args, values):
         cycles = int(prof["speed_rpm"].size)
     else:
         prof = {k: ramp(RAMPED[k], values[k], cycles) for k in RAMPED}
+    if spec.combustion.kind != "si":
+        raise CliError(
+            f"--engine {args['engine']}: a compression-ignition engine has no spark to control; "
+            "give a spark-ignition engine (dmb-i4, si-1cyl)"
+        )
     observe = _sensor(args["sensor"], spec, args["step"])
     sched = je.OperatingPoint(
         **{k: jnp.asarray(v) for k, v in prof.items() if k != "burn_rate_factor"}

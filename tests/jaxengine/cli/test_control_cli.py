@@ -25,6 +25,7 @@ def test_ramps_and_constants():
         (["--sensor", "missing.eqx"], "--sensor missing.eqx: no such file"),
         (["--schedule", "missing.toml"], "--schedule missing.toml: no such file"),
         (["--spark-map", "missing.toml"], "--spark-map missing.toml: no such file"),
+        (["--engine", "changfa-186f"], "--engine changfa-186f: a compression-ignition engine"),
     ],
 )
 def test_bad_flags_are_one_line(tmp_path, monkeypatch, args, match):
