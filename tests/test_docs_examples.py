@@ -20,6 +20,7 @@ Slow blocks (above ~10 s on a 2-core CPU: a first compile of the simulator or a 
 
 import ast
 import builtins
+import importlib.util
 import io
 import re
 import shutil
@@ -199,8 +200,18 @@ def test_example_runs(doc: Document, index: int, tmp_path_factory, monkeypatch):
     run_in_document(doc, index, tmp_path_factory, monkeypatch)
 
 
+# modules of the `cluster` extra: a block that names one is skipped where it is not installed
+# (the README's `.[test]` set-up), as the cluster tests skip (`pytest.importorskip`)
+OPTIONAL = ("zarr", "xarray", "ray")
+
+
 def run_in_document(doc: Document, index: int, tmp_path_factory, monkeypatch) -> None:
     """Run block `index` of `doc` in the document's namespace and directory."""
+    for name in OPTIONAL:
+        if re.search(rf"\b{name}\b", doc.blocks[index].source) and not importlib.util.find_spec(
+            name
+        ):
+            pytest.skip(f"needs {name}: pip install -e '.[cluster]'")
     if doc.namespace is None:
         doc.workdir = tmp_path_factory.mktemp(re.sub(r"\W", "_", doc.path))
         for name, source in FILES.items():
