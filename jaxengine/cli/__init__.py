@@ -83,6 +83,11 @@ def _register() -> None:
     train_app.command("lolimot")(train_lolimot)
     predict_app.command("lolimot")(predict_lolimot)
 
+    from jaxengine.cli.misfire import predict_misfire, train_misfire
+
+    train_app.command("misfire")(train_misfire)
+    predict_app.command("misfire")(predict_misfire)
+
     from jaxengine.cli.fit import fit_app
 
     app.add_typer(fit_app, name="fit")
