@@ -108,7 +108,12 @@ def split(x, y, angle, t0, train_s, test_s):
 def scores(model, test, volume):
     x, y, angle = test
     p = np.asarray(model(jnp.asarray(x)))
-    o = model.offset
+    return prediction_scores(p, model.offset, test, volume)
+
+
+def prediction_scores(p, o, test, volume):
+    """Scores of a pressure prediction `p` of the test samples from sample `o` on."""
+    _, y, angle = test
     yt, at = y[o : o + p.size], angle[o : o + p.size]
     idx, mask = es.cycle_windows(at)
     pe = es.peak_errors(yt, p, at, idx, mask)
@@ -139,8 +144,50 @@ def scores(model, test, volume):
             "mae_per_lag_bar_per_ms": (dp["dpdt_mae_per_lag"] / 1e8).tolist(),
         },
         "mfb50_error_deg": mfb["mfb50_error_deg"],
+        "skill_pmax": es.cycle_skill(np.max(yc, axis=1), np.max(pc, axis=1)),
+        "skill_imep": es.cycle_skill(
+            np.asarray(je.analysis.imep(yc, volume)), np.asarray(je.analysis.imep(pc, volume))
+        ),
         "n_test_cycles": int(idx.shape[0]),
     }
+
+
+def mean_cycle_prediction(learn_records, test):
+    """The mean cycle of the training records, read at each test sample's crank angle: the
+    prediction of a map that knows only the state (B1, one state's records) or the engine (B0,
+    all states' records)."""
+    cycles = []
+    for x, y, angle in learn_records:
+        c, grid = es.cycles_on_angle_grid(y, angle, 720)
+        cycles.append(np.asarray(c))
+    mean = np.concatenate(cycles).mean(axis=0)
+    phase = (np.asarray(test[2]) + 360.0) % 720.0 - 360.0
+    return np.interp(phase, grid, mean, period=720.0)
+
+
+def baselines(records, train_s, test_s, volume):
+    """B0 and B1 scored on each state's test samples with the same scores as the models.
+    `records`: (x, y, angle, t0) of each state (`state_record`); the training span (learning
+    and validation) makes the mean cycles."""
+    learn, tests = [], []
+    for x, y, angle, t0 in records:
+        tr, te = (
+            slice(max(0, int(round((a - t0) * RATE))), int(round((b - t0) * RATE)))
+            for a, b in (train_s, test_s)
+        )
+        learn.append((x[tr], y[tr], angle[tr]))
+        tests.append((x[te], y[te], angle[te]))
+    out = []
+    for i, test in enumerate(tests):
+        b1 = mean_cycle_prediction([learn[i]], test)
+        b0 = mean_cycle_prediction(learn, test)
+        out.append(
+            {
+                "B1_state_mean_cycle": prediction_scores(b1, 0, test, volume),
+                "B0_all_states_mean_cycle": prediction_scores(b0, 0, test, volume),
+            }
+        )
+    return out
 
 
 def main():
@@ -154,6 +201,12 @@ def main():
         default=0.0,
         help="rerun only the final models with fit.peak_weighted_loss at the K of the saved "
         "results (writes tdnn_protocol_peak.json)",
+    )
+    ap.add_argument(
+        "--baselines",
+        action="store_true",
+        help="score only B0 and B1 (mean cycles of the training span) on the same test samples "
+        "and the cycle-to-cycle variation of each state (writes tdnn_protocol_baselines.json)",
     )
     args = ap.parse_args()
     start = time.perf_counter()
@@ -190,6 +243,8 @@ def main():
         )
     )
     n_states = len(target.op.speed_rpm)
+    if args.baselines:
+        return baseline_run(args, res, target, wheel, volume, bmeps, speeds, train_s, test_s)
     states, data, by_alpha = [], [], []
     for i in range(n_states):
         res_i = jax.tree.map(lambda a: a[i], res)
@@ -341,6 +396,47 @@ def main():
         json.dump(out, f, indent=1)
     plots(out, os.path.join(HERE, "results", name))
     print(f"wrote {path} ({out['wall_s']:.0f} s)")
+
+
+def baseline_run(args, res, target, wheel, volume, bmeps, speeds, train_s, test_s):
+    """B0/B1 and the cycle-to-cycle variation per state, written beside the protocol's JSON."""
+    records, ccv = [], []
+    for i in range(len(target.op.speed_rpm)):
+        res_i = jax.tree.map(lambda a: a[i], res)
+        records.append(state_record(res_i, wheel, jax.random.key(100 + i), 1.0))
+        imep = np.asarray(res_i.imep_pa)[:, 0]
+        pmax = np.asarray(res_i.pmax_pa)[:, 0]
+        ccv.append(
+            {
+                "speed_rpm": float(target.op.speed_rpm[i]),
+                "bmep_target_bar": float(np.tile(bmeps, len(speeds))[i]),
+                "imep_cov_pct": float(100 * np.std(imep) / abs(np.mean(imep))),
+                "pmax_cov_pct": float(100 * np.std(pmax) / np.mean(pmax)),
+            }
+        )
+    scored = baselines(records, train_s, test_s, volume)
+    out = {
+        "benchmark": "tdnn_protocol baselines",
+        "quick": args.quick,
+        "engine": "changfa-186f (preset cycle-to-cycle variation)",
+        "train_s": list(train_s),
+        "test_s": list(test_s),
+        "baselines": "B1: the mean cycle of the state's training span (learning + validation), "
+        "B0: the mean of all states' training spans; read at each test sample's crank angle",
+        "states": [c | b for c, b in zip(ccv, scored)],
+    }
+    name = "tdnn_protocol_baselines_quick" if args.quick else "tdnn_protocol_baselines"
+    path = os.path.join(HERE, "results", name + ".json")
+    with open(path, "w") as f:
+        json.dump(out, f, indent=1)
+    for st in out["states"]:
+        b1 = st["B1_state_mean_cycle"]
+        print(
+            f"{st['speed_rpm']:.0f} rpm {st['bmep_target_bar']} bar: IMEP COV "
+            f"{st['imep_cov_pct']:.2f} %, B1 R2 {b1['r2']:.5f}, "
+            f"Pmax err {b1['pmax_error_pct']:.2f} %"
+        )
+    print("->", path)
 
 
 def peak_rerun(args, data, states, volume, start):

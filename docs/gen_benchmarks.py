@@ -231,9 +231,12 @@ def headlines() -> list[Headline]:
     states = load("tdnn_protocol")["states"]
     n_r2 = sum(s["best"]["r2"] >= 0.99 for s in states)
     n_pm = sum(s["best"]["pmax_error_pct"] <= 3.0 for s in states)
+    b1 = [x["B1_state_mean_cycle"] for x in load("tdnn_protocol_baselines")["states"]]
+    b1_r2, b1_pm = sum(x["r2"] >= 0.99 for x in b1), sum(x["pmax_error_pct"] <= 3.0 for x in b1)
     h.append(
         Headline(
-            "TDNN: states with R² ≥ 0.99 / Pmax error ≤ 3 %",
+            "TDNN: states with R² ≥ 0.99 / Pmax error ≤ 3 % (B1, the state's mean cycle: "
+            f"{b1_r2} / {b1_pm})",
             f"{n_r2} / {n_pm} of {len(states)}",
             f"{len(states)} / {len(states)}",
             n_r2 == n_pm == len(states),
@@ -1377,6 +1380,54 @@ def _tdnn_row(st: dict) -> list[str]:
     ]
 
 
+def _tdnn_baselines(d) -> str:
+    """The protocol's states beside B1 (the state's mean training cycle) and B0 (all states')."""
+    b = load("tdnn_protocol_baselines")
+    rows = []
+    for st, bl in zip(d["states"], b["states"]):
+        b1, b0 = bl["B1_state_mean_cycle"], bl["B0_all_states_mean_cycle"]
+        rows.append(
+            [
+                f"{bl['speed_rpm']:g} / {bl['bmep_target_bar']:g}",
+                f"{num(bl['imep_cov_pct'], 2)} / {num(bl['pmax_cov_pct'], 2)}",
+                f"{num(st['best']['r2'], 4)} / {num(st['best']['pmax_error_pct'], 2)}",
+                f"{num(b1['r2'], 4)} / {num(b1['pmax_error_pct'], 2)}",
+                f"{num(b0['r2'], 4)} / {num(b0['pmax_error_pct'], 2)}",
+            ]
+        )
+    n1 = sum(x["B1_state_mean_cycle"]["r2"] >= 0.99 for x in b["states"])
+    n1p = sum(x["B1_state_mean_cycle"]["pmax_error_pct"] <= 3 for x in b["states"])
+    pairs = list(zip(d["states"], b["states"]))
+    r2_wins = sum(bl["B1_state_mean_cycle"]["r2"] > st["best"]["r2"] for st, bl in pairs)
+    pm_wins = sum(
+        bl["B1_state_mean_cycle"]["pmax_error_pct"] < st["best"]["pmax_error_pct"]
+        for st, bl in pairs
+    )
+    cov = [x["imep_cov_pct"] for x in b["states"]], [x["pmax_cov_pct"] for x in b["states"]]
+    return (
+        "### Against the mean cycle\n\n"
+        f"The same test samples scored for the two baselines ({b['baselines']}). The simulated "
+        "diesel's cycle-to-cycle variation is that of the preset (COV of IMEP "
+        f"{num(min(cov[0]), 1)}–{num(max(cov[0]), 1)} %, of Pmax {num(min(cov[1]), 1)}–"
+        f"{num(max(cov[1]), 1)} %, within what a small diesel shows), so the peak barely moves "
+        f"from cycle to cycle: B1 meets R² ≥ 0.99 in {n1} of {len(rows)} states and Pmax ≤ 3 % "
+        f"in {n1p}; it has the higher R² in {r2_wins} states and the lower Pmax error in "
+        f"{pm_wins}. On this protocol the network adds little or nothing over the state's mean "
+        "cycle; the real-recording benchmark below tests it on cycles that differ.\n\n"
+        + table(
+            [
+                "rpm / BMEP target, bar",
+                "COV IMEP / Pmax (%)",
+                "TDNN R² / Pmax err %",
+                "B1 R² / Pmax err %",
+                "B0 R² / Pmax err %",
+            ],
+            rows,
+        )
+        + source("tdnn_protocol_baselines")
+    )
+
+
 def page_tdnn() -> str:
     d = load("tdnn_protocol")
     al = d["all_states_model"]
@@ -1433,6 +1484,7 @@ def page_tdnn() -> str:
         + " (states in the order above).\n"
     )
     s.append(source("tdnn_protocol"))
+    s.append(_tdnn_baselines(d))
     s.append(figure("tdnn_protocol_table5.png", "Per-state metrics (Table 5 analogue)"))
     s.append(
         figure("tdnn_protocol_fig6.png", "Validation R² over the delay grid (Fig. 6 analogue)")
