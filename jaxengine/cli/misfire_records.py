@@ -90,7 +90,19 @@ def training_scores(paths, *, half_width_deg: float):
 
 
 def write_model(out: Path, *, threshold, baseline_threshold, half_width_deg, facts, layout, data):
-    """Write the detector's model file (TOML) atomically (`baseline_threshold` NaN: left out)."""
+    """Write the detector's model file (TOML) atomically (`baseline_threshold` NaN: left out).
+
+    !!! example
+        ```python
+        import tempfile
+        from pathlib import Path
+        from jaxengine.cli.misfire_records import read_model, write_model
+        path = Path(tempfile.mkdtemp()) / "misfire.toml"
+        write_model(path, threshold=0.004, baseline_threshold=float("nan"), half_width_deg=45.0,
+                    facts={"n_fired": 20}, layout={"wheel": "60-2"}, data=["train.h5"])
+        read_model(path)["trained_for"]     # {'wheel': '60-2'}
+        ```
+    """
     import os
 
     lines = [
