@@ -195,7 +195,7 @@ def is_record_file(path: Path) -> bool:
 
 def train_tdnn(
     data: list[Path] = typer.Option(
-        ..., "--data", help="training data (.h5 dataset or record file); repeat for several."
+        None, "--data", help="training data (.h5 dataset or record file); repeat for several."
     ),
     out: Path = typer.Option(..., "--out", help="model file to write (e.g. tdnn.eqx)."),
     delays: int = typer.Option(
@@ -221,6 +221,17 @@ def train_tdnn(
         help="weight of the newest cycle in the per-tooth speed average (1: raw speed, the "
         "paper's; 0: mean of all cycles so far); auto: 1, 1/16, 1/64 or 0, best on validation "
         "(datasets only; record files use 1).",
+    ),
+    twin: Path = typer.Option(
+        None,
+        "--twin",
+        help="a calibrated twin (`jaxengine fit twin` TOML, its .json beside): without --data "
+        "train on its records alone; with --data pretrain on them, fine-tune on the data.",
+    ),
+    twin_records: int = typer.Option(60, help="records simulated from the --twin."),
+    twin_cycles: int = typer.Option(12, help="cycles per --twin record."),
+    twin_speed_rpm: float = typer.Option(
+        None, help="speed (rev/min) of the --twin's records where neither it nor --data says."
     ),
     seed: int = typer.Option(0, help="PRNG seed."),
     strict: bool = typer.Option(
@@ -248,6 +259,9 @@ def train_tdnn(
         _fail(str(e))
     if not 0.0 < val_fraction < 0.5:
         _fail(f"--val-fraction must be in (0, 0.5), got {val_fraction}.")
+    data = list(data or [])
+    if twin is None and not data:
+        _fail("--data: give training data (or --twin twin.toml to train on a twin's records).")
     try:
         alpha = _parse_alpha(cycle_alpha)
         for path in data:
@@ -256,42 +270,63 @@ def train_tdnn(
         check_same_layout(data)
         kw = dict(rate_hz=rate, decimation=5, cylinder=cylinder)
         recs, points, extra = read_all(data, reference, **kw)
-        if alpha is None:  # auto: least squares at K for each conditioning, best on validation
-            is_dataset = not any(is_record_file(p) for p in data)
-            alpha, best, chosen = 1.0, -np.inf, recs
-            for a in AUTO_ALPHAS if is_dataset else (1.0,):
-                r = recs if a == 1.0 else read_all(data, reference, cycle_alpha=a, **kw)[0]
-                lv = _split(r, val_fraction)
-                _, inf = fit.fit_tdnn(lv[0], delays, val_records=lv[1], steps=0, rate_hz=rate)
-                typer.echo(f"cycle_alpha {a:g}: validation R2 {inf.val_r2:.4f}", err=True)
-                if inf.val_r2 > best:
-                    alpha, best, chosen = a, inf.val_r2, r
-            recs = chosen
-        elif alpha < 1.0:
-            recs = read_all(data, reference, cycle_alpha=alpha, **kw)[0]
-        learn, val = _split(recs, val_fraction)
-        typer.echo(
-            f"{len(recs)} record(s), {sum(r[0].size for r in recs) / rate:.1f} s at {rate:g} Hz; "
-            f"least squares for K = {delays} ...",
-            err=True,
-        )
-        # steps = 0: least squares only, no steps to show
-        bar = progress_bar(f"TDNN K={delays}", unit="step") if steps > 0 else nullcontext()
-        with bar as update:
-            model, info = fit.fit_tdnn(
-                learn,
-                delays,
-                val_records=val,
-                hidden=hidden,
-                lead=lead,
-                activation=activation,
-                rate_hz=rate,
-                steps=steps,
-                peak_weight=peak_weight,
-                cycle_alpha=alpha,
-                key=jax.random.key(seed),
-                progress=update,
+        facts = {}
+        if twin is not None:
+            if reference != "none":
+                raise ValueError("--reference: a --twin model learns the pressure itself; use none")
+            from jaxengine.cli.tdnn_twin import train_on_twin
+
+            typer.echo(f"simulating {twin_records} records of the twin {twin} ...", err=True)
+            fit_kw = dict(config=delays, hidden=hidden, lead=lead, activation=activation)
+            fit_kw.update(rate_hz=rate, steps=steps, peak_weight=peak_weight)
+            twin_kw = dict(n_records=twin_records, n_cycles=twin_cycles, seed=seed)
+            twin_kw.update(speed_rpm=twin_speed_rpm, rate_hz=rate, cylinder=cylinder)
+            model, info, learn, val, points, facts = train_on_twin(
+                twin,
+                data,
+                (recs, points) if data else None,
+                dict(fit_kw, key=jax.random.key(seed)),
+                val_fraction=val_fraction,
+                twin_kw=twin_kw,
             )
+            alpha = 1.0
+        else:
+            if alpha is None:  # auto: least squares at K for each conditioning, best on validation
+                is_dataset = not any(is_record_file(p) for p in data)
+                alpha, best, chosen = 1.0, -np.inf, recs
+                for a in AUTO_ALPHAS if is_dataset else (1.0,):
+                    r = recs if a == 1.0 else read_all(data, reference, cycle_alpha=a, **kw)[0]
+                    lv = _split(r, val_fraction)
+                    _, inf = fit.fit_tdnn(lv[0], delays, val_records=lv[1], steps=0, rate_hz=rate)
+                    typer.echo(f"cycle_alpha {a:g}: validation R2 {inf.val_r2:.4f}", err=True)
+                    if inf.val_r2 > best:
+                        alpha, best, chosen = a, inf.val_r2, r
+                recs = chosen
+            elif alpha < 1.0:
+                recs = read_all(data, reference, cycle_alpha=alpha, **kw)[0]
+            learn, val = _split(recs, val_fraction)
+            typer.echo(
+                f"{len(recs)} record(s), {sum(r[0].size for r in recs) / rate:.1f} s at "
+                f"{rate:g} Hz; least squares for K = {delays} ...",
+                err=True,
+            )
+            # steps = 0: least squares only, no steps to show
+            bar = progress_bar(f"TDNN K={delays}", unit="step") if steps > 0 else nullcontext()
+            with bar as update:
+                model, info = fit.fit_tdnn(
+                    learn,
+                    delays,
+                    val_records=val,
+                    hidden=hidden,
+                    lead=lead,
+                    activation=activation,
+                    rate_hz=rate,
+                    steps=steps,
+                    peak_weight=peak_weight,
+                    cycle_alpha=alpha,
+                    key=jax.random.key(seed),
+                    progress=update,
+                )
     except ValueError as e:
         _fail(_in_flags(str(e)))
     typer.echo(
@@ -317,7 +352,8 @@ def train_tdnn(
         typer.echo(f"warning: {msg}; --strict refuses such a model", err=True)
     meta = {"data": [str(p) for p in data], "val_r2": info.val_r2, "ridge": info.ridge}
     meta.update(kept=info.kept, val_r2_baselines={"B0": scores["B0"], "B1": scores["B1"]})
-    trained_for = extra["layout"] or data[0]
+    meta.update(facts)
+    trained_for = extra["layout"] or (data[0] if data else None)
     if extra["reference"] is not None:  # predict adds it back: the same cycle on the same grid
         meta["reference_cycle_pa"] = [float(v) for v in extra["reference"]]
         trained_for = {**extra["layout"], "reference_cycle": reference}
