@@ -12,7 +12,6 @@ two index pulses) raise `RecordingError` asking for `--columns`: the reader neve
 """
 
 import numpy as np
-from scipy.ndimage import median_filter
 
 from .checks import ChannelStats, channel_problem
 from .errors import RecordingError
@@ -75,6 +74,8 @@ def _describe(x: np.ndarray, rate_hz: float, st: ChannelStats) -> dict:
 
 def _wheel(edges: np.ndarray, rate_hz: float) -> dict | None:
     """Regular edges with or without a periodic gap: teeth between gaps, gap ratio, speed."""
+    from scipy.ndimage import median_filter  # imported on use: keeps the CLI's start short
+
     period = np.diff(edges).astype(np.float64)
     ratio = period / median_filter(period, size=9, mode="nearest")
     gap = ratio > GAP_RATIO

@@ -11,7 +11,6 @@ import io
 import re
 
 import numpy as np
-import pandas
 
 from .compression import read_bytes
 from .errors import RecordingError
@@ -155,6 +154,8 @@ def _header(head: list[bytes], delim, k: int, notes: list[str]):
 def _fast(body: bytes, delim, decimal_comma: bool, k: int) -> np.ndarray | None:
     """All numbers in one pass of pandas' C parser (5x numpy's `fromstring` on bench files), or
     None when the count, the delimiters or a token do not add up."""
+    import pandas  # imported on use: it costs ~1 s of every CLI start, and only import reads text
+
     if b"#" in body or b"\n\n" in body:
         return None
     n_rows = body.count(b"\n") + 1

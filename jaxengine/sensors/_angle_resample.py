@@ -2,7 +2,6 @@
 
 import equinox as eqx
 import numpy as np
-from scipy.interpolate import CubicSpline, PchipInterpolator
 
 
 def _f64(x):
@@ -126,6 +125,9 @@ def resample_to_angle(
             f"{cycle_deg:g} deg on the grid {grid[0]:g}..{grid[-1]:g} deg without a lost stretch; "
             "record longer or check the decoding."
         )
+    # scipy.interpolate is imported here, not at module level: it costs ~1 s of every CLI start.
+    from scipy.interpolate import CubicSpline, PchipInterpolator
+
     abs_ang = grid[None, :] + cycle_deg * ks[:, None]
     t_of = PchipInterpolator(ae, te)
     tg = t_of(abs_ang)
