@@ -6,6 +6,8 @@ Written as `--columns time,wheel,pressure` (`parse_columns`) or as TOML (`load_c
     rate_hz = 100000.0     # sample rate when the file has no time column (or a check of it)
     time_unit = "s"        # unit of the time column: s, ms, us, ns or min
     sheet = "Run 1"        # Excel: the sheet to read
+    angle_zero_deg = 0.0   # angle-domain files: the file angle of firing TDC (else found)
+    speed_rpm = 1800.0     # angle-domain files: the engine speed (the file has no time)
 
     [channels.time]
     column = 0             # 0-based column index, or the column's name in the file
@@ -21,6 +23,9 @@ Written as `--columns time,wheel,pressure` (`parse_columns`) or as TOML (`load_c
     offset = 0.5           # in the raw unit
 
 A channel named `time` (or with role "time") is the time axis. Columns not named are ignored.
+A channel with role "angle" (deg) instead makes the file an angle-domain one: pressure per
+crank-angle step, cycle after cycle (`jaxengine.recording.angle_import`); a pressure channel
+whose column is "*" (`--columns angle,pressure*`) takes every later column, one cycle each.
 """
 
 import dataclasses
@@ -34,6 +39,8 @@ TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9, "min": 
 """Units a time column may be in, to seconds."""
 SKIP = ("-", "skip", "_")
 """Names in `--columns` that skip a column."""
+AXES = ("time", "angle")
+"""Roles of an axis column: time (s) or crank angle (deg)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,10 +67,9 @@ class ChannelSpec:
     offset: float = 0.0
 
     def __post_init__(self):
-        if self.role is not None and self.role not in ROLES + ("time",):
+        if self.role is not None and self.role not in ROLES + AXES:
             raise ValueError(
-                f"channel '{self.name}': role '{self.role}' is not one of "
-                f"{', '.join(ROLES + ('time',))}"
+                f"channel '{self.name}': role '{self.role}' is not one of {', '.join(ROLES + AXES)}"
             )
         if isinstance(self.column, int) and self.column < 0:
             raise ValueError(f"channel '{self.name}': column {self.column} must be >= 0")
@@ -96,6 +102,8 @@ class ChannelMap:
     sheet: str | None = None
     positional: bool = False
     n_columns: int | None = None  # for `positional`: the column count named, skips included
+    angle_zero_deg: float | None = None  # angle-domain: the file angle of firing TDC
+    speed_rpm: float | None = None  # angle-domain: the engine speed (rpm)
 
     def __post_init__(self):
         names = [c.name for c in self.channels]
@@ -104,6 +112,8 @@ class ChannelMap:
             raise ValueError(f"channel map names {', '.join(twice)} more than once")
         if sum(c.role == "time" for c in self.channels) > 1:
             raise ValueError("channel map has more than one time channel")
+        if sum(c.role == "angle" for c in self.channels) > 1:
+            raise ValueError("channel map has more than one angle channel")
         if self.time_unit not in TIME_UNITS:
             raise ValueError(f"time_unit '{self.time_unit}' is not one of {', '.join(TIME_UNITS)}")
 
@@ -113,13 +123,18 @@ class ChannelMap:
         return next((c for c in self.channels if c.role == "time"), None)
 
     @property
+    def angle(self) -> ChannelSpec | None:
+        """The crank-angle channel (deg) of an angle-domain file, or None."""
+        return next((c for c in self.channels if c.role == "angle"), None)
+
+    @property
     def signals(self) -> tuple[ChannelSpec, ...]:
-        """The channels other than time, in map order."""
-        return tuple(c for c in self.channels if c.role != "time")
+        """The channels other than the time or angle axis, in map order."""
+        return tuple(c for c in self.channels if c.role not in AXES)
 
 
 def _role_of(name: str) -> str:
-    return name if name in ROLES or name == "time" else "other"
+    return name if name in ROLES + AXES else "other"
 
 
 def parse_columns(text: str | list[str] | tuple[str, ...]) -> ChannelMap:
@@ -128,7 +143,8 @@ def parse_columns(text: str | list[str] | tuple[str, ...]) -> ChannelMap:
     Each entry names the file's next column; `-` or `skip` skips one. A name that is a role (or
     `time`) has that role; `name:role` gives another name a role (`p1:pressure`); a role named
     more than once is numbered (`pressure,pressure` -> `pressure1`, `pressure2`). Other names are
-    role "other".
+    role "other". A last entry ending in `*` (`angle,pressure*`) takes that column and every later
+    one (its column is then `"N*"`): an angle-domain file with one cycle per column.
 
     **Raises:** `ValueError` naming the entry that is not understood.
 
@@ -150,12 +166,13 @@ def parse_columns(text: str | list[str] | tuple[str, ...]) -> ChannelMap:
             raise ValueError(f"--columns entry {col} is empty; use '-' to skip a column")
         if item.lower() in SKIP:
             continue
-        name, _, role = item.partition(":")
+        if item.endswith("*") and col != len(items) - 1:
+            raise ValueError(f"--columns entry '{item}': only the last entry may end in '*'")
+        name, _, role = item.rstrip("*").partition(":")
         name, role = name.strip(), (role.strip() or _role_of(name.strip()))
-        if role not in ROLES + ("time",):
+        if role not in ROLES + AXES:
             raise ValueError(
-                f"--columns entry '{item}': role '{role}' is not one of "
-                f"{', '.join(ROLES + ('time',))}"
+                f"--columns entry '{item}': role '{role}' is not one of {', '.join(ROLES + AXES)}"
             )
         parsed.append((col, name, role))
     names = [n for _, n, _ in parsed]
@@ -167,7 +184,7 @@ def parse_columns(text: str | list[str] | tuple[str, ...]) -> ChannelMap:
                 raise ValueError(f"--columns names '{name}' twice; give each column its own name")
             counter[name] = counter.get(name, 0) + 1
             name = f"{name}{counter[name]}"
-        specs.append(ChannelSpec(name, col, role))
+        specs.append(ChannelSpec(name, f"{col}*" if items[col].endswith("*") else col, role))
     return ChannelMap(tuple(specs), positional=True, n_columns=len(items))
 
 
@@ -230,12 +247,14 @@ def load_channel_map(path: str) -> ChannelMap:
                     offset=float(entry.get("offset", 0.0)),
                 )
             )
-        rate = top.get("rate_hz")
+        rate, zero, rpm = (top.get(k) for k in ("rate_hz", "angle_zero_deg", "speed_rpm"))
         return ChannelMap(
             tuple(specs),
             rate_hz=None if rate is None else float(rate),
             time_unit=str(top.get("time_unit", "s")),
             sheet=top.get("sheet"),
+            angle_zero_deg=None if zero is None else float(zero),
+            speed_rpm=None if rpm is None else float(rpm),
         )
     except (ValueError, TypeError) as e:
         raise RecordingError(path, str(e), fix="fix the channel map") from None

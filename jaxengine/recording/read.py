@@ -115,5 +115,11 @@ def read_recording(
         if isinstance(e, RecordingError):
             raise
         raise RecordingError(path, str(e)) from None
+    if cmap is not None and cmap.angle is not None:
+        raise RecordingError(
+            path,
+            f"channel '{cmap.angle.name}' is a crank angle: an angle-domain file",
+            fix="read it with jaxengine.recording.read_angle_recording",
+        )
     table = read_table(path, sheet=sheet if sheet is not None else (cmap.sheet if cmap else None))
     return assemble(table, cmap, rate_hz=rate_hz, check=check)
