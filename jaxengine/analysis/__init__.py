@@ -54,6 +54,7 @@ from ._tdc import (
 )
 from ._transducer_calibration import (
     CALIBRATION_REASONS as CALIBRATION_REASONS,
+    REFERENCE_LEVELS_PA as REFERENCE_LEVELS_PA,
     TransducerCalibration as TransducerCalibration,
     calibrate_transducer as calibrate_transducer,
 )

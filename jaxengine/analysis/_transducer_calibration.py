@@ -41,7 +41,10 @@ CALIBRATION_REASONS = (
 """Messages of `TransducerCalibration.reason` codes 0..5 (0: ok)."""
 
 _WINDOWS = {"exhaust": (240.0, 330.0), "intake": (-200.0, -160.0)}
-_LEVELS = {"exhaust": (1.05e5, 0.05e5), "intake": (1.013e5, 0.03e5)}
+REFERENCE_LEVELS_PA = {"exhaust": (1.05e5, 0.05e5), "intake": (1.013e5, 0.03e5)}
+"""The absolute level (Pa) and its standard uncertainty (Pa) of each named gain reference: the
+part of a gain's uncertainty that averaging over cycles or files does not reduce."""
+_LEVELS = REFERENCE_LEVELS_PA
 _N_GRID = np.linspace(1.0, 1.7, 141)
 
 

@@ -62,6 +62,14 @@ def import_files(
         help="Say the recordings are motored (no combustion) or fired; default: told from the "
         "pressure.",
     ),
+    shared_calibration: str = typer.Option(
+        "per-folder",
+        "--shared-calibration",
+        help="Which recordings share one TDC angle and one transducer gain, pooled over them: "
+        "per-folder (one folder, the same channels: one mounting), all, or none (each its own; "
+        "a motored TDC is still given to the fired records it fits). Each file's own estimates "
+        "stay in meta['records'].",
+    ),
     skip_broken: bool = typer.Option(
         False,
         "--skip-broken",
@@ -91,7 +99,12 @@ def import_files(
             import_recordings,
             records_dataset,
         )
+        from jaxengine.recording.shared_calibration import SCOPES
 
+        if shared_calibration not in SCOPES:
+            raise CliError(
+                f"--shared-calibration {shared_calibration!r}: use one of {', '.join(SCOPES)}"
+            )
         spec = engine_for_recording(
             engine,
             cylinders=cylinders,
@@ -110,6 +123,7 @@ def import_files(
             step_deg=step_deg,
             tdc_angle_deg=tdc_deg,
             motored=motored,
+            shared_calibration=shared_calibration,
         )
         with progress_bar("importing", total=2 * len(files), unit="step", what="steps") as bar:
             done, errors = import_recordings(files, spec, options, progress=bar)

@@ -5,11 +5,14 @@ of an engine; motored records give it best (no combustion to confuse the thermod
 So the recordings are conditioned first, TDC is found on the motored ones and given, with the
 spread between them as its uncertainty, to the fired ones whose compression peak lies where a
 fired peak would (a wheel mounted anew moves TDC). Without a motored record of its mounting, a
-fired record finds its own.
+fired record finds its own. Then the files of one mounting (`ImportOptions.shared_calibration`)
+share one TDC and one transducer gain pooled over them (`shared_calibration`); each file's own
+estimates stay in its `info` (`tdc_own_deg`, `gain_own_pa_per_v`, ...).
 """
 
 import dataclasses
 import os
+from collections import defaultdict
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -22,6 +25,16 @@ from .pipeline import (
     ImportOptions,
     calibrate_recording,
     condition_recording,
+)
+from .shared_calibration import (
+    check_scope,
+    gain_groups,
+    gain_members,
+    mounting_of,
+    pooled_gain,
+    pooled_tdc,
+    tdc_clusters,
+    with_gain,
 )
 from .tdc_calibration import compression_peak_deg
 
@@ -64,6 +77,7 @@ def import_recordings(
         ```
     """
     sources = [os.fspath(s) for s in sources]
+    scope = check_scope(options.shared_calibration)
     total = 2 * len(sources)
     conditioned, errors = {}, {}
 
@@ -99,6 +113,10 @@ def import_recordings(
         given = (None, 0.0) if own else (tdc, tdc_std)
         _calibrate(i, conditioned, spec, options, imported, errors, *given, sources)
         step()
+    if scope != "none":
+        keys = {i: mounting_of(sources[i], conditioned[i].raw.roles, scope) for i in imported}
+        _share_tdc(imported, conditioned, keys, spec, options)
+        _share_gain(imported, keys)
     order = sorted(imported)
     return [imported[i] for i in order], [errors[i] for i in sorted(errors)]
 
@@ -135,3 +153,55 @@ def _engine_tdc(motored: list[ImportedRecording]) -> tuple[float | None, float]:
     if angles.size == 1:
         return float(angles[0]), float(motored[0].calibration.tdc_angle_std_deg)
     return float(np.median(angles)), float(np.std(angles, ddof=1))
+
+
+def _share_tdc(imported, conditioned, keys, spec, options) -> None:
+    """The fired records of one mounting that found their own TDC recalibrated on the TDC pooled
+    over them (those whose compression peak agrees with it); a record the pooled TDC does not
+    calibrate keeps its own."""
+    groups = defaultdict(list)
+    for i, rec in imported.items():
+        if rec.info["tdc_from"] == "this record" and not conditioned[i].motored:
+            groups[keys[i]].append(i)
+    for members in groups.values():
+        angles = [float(imported[i].calibration.tdc_angle_deg) for i in members]
+
+        def consistent(j, tdc, members=members):
+            return _same_setup(conditioned[members[j]].phase, tdc)
+
+        for cluster in tdc_clusters(angles, consistent):
+            idx = [members[j] for j in cluster]
+            own = [imported[i].calibration for i in idx]
+            tdc, std = pooled_tdc(
+                [float(c.tdc_angle_deg) for c in own], [float(c.tdc_angle_std_deg) for c in own]
+            )
+            for i, c in zip(idx, own, strict=True):
+                try:
+                    rec = calibrate_recording(
+                        conditioned[i], spec, options, tdc_angle_deg=tdc, tdc_angle_std_deg=std
+                    )
+                except (RecordingError, ValueError):
+                    continue  # the pooled TDC does not calibrate it: its own stays
+                info = {
+                    **rec.info,
+                    "tdc_from": f"pooled over {len(idx)} records",
+                    "tdc_method": "pooled",
+                    "tdc_own_deg": float(c.tdc_angle_deg),
+                    "tdc_own_std_deg": float(c.tdc_angle_std_deg),
+                    "tdc_own_method": imported[i].info["tdc_method"],
+                }
+                imported[i] = dataclasses.replace(rec, info=info)
+
+
+def _share_gain(imported, keys) -> None:
+    """The records of one mounting and one TDC rescaled to the gain pooled over them."""
+    for group in gain_groups(imported, keys):
+        gains = np.array([float(imported[i].calibration.pressure_gain_pa_per_v) for i in group])
+        join = gain_members(gains)
+        idx = [i for i, j in zip(group, join, strict=True) if j]
+        if len(idx) < 2:
+            continue
+        n = [int(np.sum(imported[i].result.cycle_valid)) for i in idx]
+        gain, std = pooled_gain(gains[join], n)
+        for i in idx:
+            imported[i] = with_gain(imported[i], gain, std, len(idx))

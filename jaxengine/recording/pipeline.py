@@ -45,6 +45,9 @@ class ImportOptions:
       (`je.sensors.learn_pitch_errors`) and decode with them.
     - `min_cycles`: fewer whole cycles is an error.
     - `max_lost_fraction`: revolutions with lost or extra edges above this fraction is an error.
+    - `shared_calibration`: which files of one `import_recordings` call share one TDC and one
+      transducer gain, pooled over them: "per-folder" (default: one folder, the same channels),
+      "all", or "none" (each its own); see `jaxengine.recording.shared_calibration`.
 
     !!! example
         ```python
@@ -65,6 +68,7 @@ class ImportOptions:
     pitch_errors: bool = True
     min_cycles: int = 2
     max_lost_fraction: float = 0.1
+    shared_calibration: str = "per-folder"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -208,7 +208,11 @@ def _calibrated(raw, dec, phase, tdc, u, grid, vol, cr, pressure):
             "transducer calibration failed: " + analysis.CALIBRATION_REASONS[int(tc.reason)],
             channel=pressure,
         )
-    return cyc, tc, tc.pressure_pa(cyc.values)
+    # in numpy: the same gain (u - offset) as `tc.pressure_pa`, without compiling it for every
+    # record length
+    values = np.asarray(cyc.values, np.float64)
+    p = float(tc.gain_pa_per_v) * (values - np.asarray(tc.offset_v, np.float64)[:, None])
+    return cyc, tc, p
 
 
 def _tdc_estimate(p, vol, grid, search):
@@ -222,7 +226,8 @@ def _tdc_estimate(p, vol, grid, search):
         padded, vol, grid, search_deg=search, loss_angle_range_deg=(-1.0, 3.0)
     )
     return jax.tree.map(
-        lambda x: x[:n] if np.ndim(x) and np.shape(x)[0] == padded.shape[0] else x, est
+        lambda x: np.asarray(x)[:n] if np.ndim(x) and np.shape(x)[0] == padded.shape[0] else x,
+        est,
     )
 
 
@@ -258,7 +263,7 @@ def looks_motored(raw: RawRecording, dec, phase, pressure: str, spec: EngineSpec
     )
     if not bool(tc.ok):
         return False
-    p = tc.pressure_pa(cyc.values)
+    p = float(tc.gain_pa_per_v) * (np.asarray(cyc.values) - np.asarray(tc.offset_v)[:, None])
     d = np.arange(80.0, 121.0, 5.0)
     after = p[:, np.searchsorted(grid, d)]
     before = p[:, np.searchsorted(grid, -d)]
@@ -268,7 +273,11 @@ def looks_motored(raw: RawRecording, dec, phase, pressure: str, spec: EngineSpec
 
 def _record(raw, dec, cyc, p, vol, grid, tc) -> MeasuredResult:
     n_cyc, n = p.shape
-    pmax, pdeg = analysis.peak_pressure(p, grid)
+    # padded with copies of the last cycle to a multiple of 16 (dropped again): records of 6 to
+    # 16 cycles share one compiled program for the peak and the IMEP
+    padded = np.pad(p, ((0, (-n_cyc) % 16), (0, 0)), mode="edge")
+    pmax, pdeg = (np.asarray(x)[:n_cyc] for x in analysis.peak_pressure(padded, grid))
+    imep = np.asarray(analysis.imep(padded, vol))[:n_cyc]
     t = np.asarray(cyc.time_s)
     step = float(grid[1] - grid[0])
     # a cycle lasts from its first grid point to the next cycle's: the last sample's own step
@@ -285,7 +294,7 @@ def _record(raw, dec, cyc, p, vol, grid, tc) -> MeasuredResult:
         cycle_start_s=t[:, 0],
         cycle_duration_s=duration,
         mean_speed_rpm=720.0 / 6.0 / duration,
-        imep_pa=np.asarray(analysis.imep(p, vol))[:, None],
+        imep_pa=imep[:, None],
         pmax_pa=np.asarray(pmax)[:, None],
         pmax_deg=np.asarray(pdeg)[:, None],
         cycle_valid=np.asarray(tc.cycle_ok, bool) & np.all(np.isfinite(p), axis=-1),
