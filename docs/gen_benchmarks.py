@@ -974,6 +974,7 @@ def page_real_data() -> str:
         s.append("\n".join(f"- {n}" for n in notes) + "\n")
     s.append(source("analysis_real_data"))
     s.append(_import_section(load("import_real")))
+    s.append(_misfire_real_section(load("misfire_real")))
     return "\n".join(s)
 
 
@@ -1035,6 +1036,99 @@ def _import_section(d: dict) -> str:
         )
     )
     s.append(source("import_real"))
+    return "\n".join(s)
+
+
+def _misfire_rate_cells(r: dict) -> list[str]:
+    """Detection and false alarms of one scored detector, with counts and 95 % intervals."""
+
+    def cell(rate, k, n, ci):
+        if rate is None:
+            return "–"
+        lo, hi = ci or (None, None)
+        band = f" [{pct(lo)}, {pct(hi)}]" if lo is not None else ""
+        return f"{pct(rate)} ({k}/{n}){band}"
+
+    return [
+        cell(r["detection_rate"], r["detected"], r["misfire_cycles"], r.get("detection_rate_95")),
+        cell(
+            r["false_alarm_rate"],
+            r["false_alarms"],
+            r["fired_cycles"],
+            r.get("false_alarm_rate_95"),
+        ),
+    ]
+
+
+def _misfire_real_section(d: dict) -> str:
+    """The single-cylinder misfire detector on the genset records and on its twin."""
+    real, twin, tg = d["real"], d["twin"], d["targets"]
+    s = ["## Misfire from the crank speed\n"]
+    s.append(
+        "`benchmarks/misfire_real.py` scores the single-cylinder detector "
+        f"(`{d['detector']}`: the speed gained across the firing TDC less that over the "
+        "gas-exchange strokes, see the [misfire guide](../guide/misfire.md)) on whole held-out "
+        f"records. Of the {real['records_imported']} imported genset records, grouped by "
+        "folder, load and the import's verdict from the pressure (motored or fired), the last "
+        f"repeat of each group is the test record ({real['test_records']}) and the others "
+        f"train ({real['train_records']}, {real['train_motored_records']} motored): the "
+        f"threshold {sig(real['threshold'])} is learnt on them alone. Targets: detection "
+        f"≥ {pct(tg['detection_rate_min'], 0)} on motored cycles and simulated misfires, false "
+        f"alarms ≤ {pct(tg['false_alarm_rate_max'])} on fired cycles. Rates with their count "
+        "and 95 % interval: few cycles bound a rate loosely.\n"
+    )
+    names = (
+        ("detector", "expansion-stroke detector"),
+        ("baseline_speed_drop", "baseline: cycle's mean-speed drop"),
+        ("baseline_always_fired", "baseline: always fired"),
+    )
+
+    def rows(block):
+        return [[label, *_misfire_rate_cells(block[key])] for key, label in names]
+
+    head = ["on the test cycles", "detection", "false alarms"]
+    s.append("Real records (motored test cycles; fired test cycles):\n")
+    s.append(table(head, rows(real["test"])))
+    s.append(
+        f"Simulated misfires of the twin (`{twin['preset']}` at {num(twin['speed_rpm'], 0)} rpm, "
+        f"intake {', '.join(num(p, 2) for p in twin['intake_pressure_bar'])} bar, misfire "
+        f"probability {pct(twin['misfire_rate'], 0)}, 30 % of them partial burns; the wheel's "
+        f"edge times through the same score; test seeds {twin['test_seeds']}), threshold "
+        f"learnt on a training seed of the twin ({sig(twin['threshold_from_twin_training'])}), "
+        "complete misfires:\n"
+    )
+    w = twin["with_twin_threshold"]
+    s.append(table(head, rows(w["complete_misfires"])))
+    s.append("The same, partial burns (the burn stops at 20-80 % of the charge):\n")
+    s.append(table(head, rows(w["partial_misfires"])))
+    r = twin["with_real_threshold"]["complete_misfires"]
+    cells = _misfire_rate_cells(r["detector"])
+    s.append(
+        "The real records' threshold applied to the twin unchanged (no twin data): complete "
+        f"misfires detected {cells[0]}, false alarms {cells[1]}; the twin's fired cycles score "
+        f"lower than the real ones (median {sig(twin['threshold_facts']['fired_median'])} "
+        f"against {sig(real['threshold_facts']['fired_median'])}).\n"
+    )
+    rd, rf = real["test"]["detector"], w["complete_misfires"]["detector"]
+    s.append(
+        "Point estimates against the targets: detection of the motored test cycles "
+        f"{met(rd['detection_rate'] >= tg['detection_rate_min'])}, of the twin's complete "
+        f"misfires {met(rf['detection_rate'] >= tg['detection_rate_min'])}; false alarms on the "
+        f"fired test cycles {met(rd['false_alarm_rate'] <= tg['false_alarm_rate_max'])}, on the "
+        f"twin's {met(rf['false_alarm_rate'] <= tg['false_alarm_rate_max'])}. The samples are "
+        f"too small to show the false-alarm target: {rd['fired_cycles']} real and "
+        f"{rf['fired_cycles']} simulated fired cycles without an alarm bound the rate at "
+        f"{pct(rd['false_alarm_rate_95'][1])} and {pct(rf['false_alarm_rate_95'][1])} at most "
+        "(0.1 % needs about 3,000), and "
+        f"{rd['misfire_cycles']} motored test cycles (one record) bound detection loosely; the "
+        "partial burns are not met.\n"
+    )
+    s.append(figure("misfire_real.png", "Work proxy per cycle: real test records and the twin"))
+    s.append(
+        f"Machine {d['machine']}, load average {num(d['load_average'], 1)}; import "
+        f"{num(d['wall_s']['import'], 0)} s, simulation {num(d['wall_s']['simulate'], 0)} s.\n"
+    )
+    s.append(source("misfire_real"))
     return "\n".join(s)
 
 
