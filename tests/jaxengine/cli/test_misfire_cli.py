@@ -104,3 +104,50 @@ def test_real_records_the_motored_test_record_is_flagged_and_the_fired_one_not(t
         valid = f["cycle_valid"][...].astype(bool)
     assert motored[valid].sum() >= 4 and (~motored[valid]).sum() >= 10
     np.testing.assert_array_equal(pred[valid], motored[valid])
+
+
+@pytest.mark.parametrize("verb", [["train", "misfire"], ["predict", "misfire"]], ids=" ".join)
+def test_help_shows_an_example_and_plain_flags(verb):
+    r = _cli(*verb, "--help")
+    assert r.exit_code == 0, r.output
+    text = " ".join(r.output.replace("`", "").split())
+    assert "Example: jaxengine " + " ".join(verb) in text, r.output
+    assert "<bool>" not in r.output and "--overwrite" in r.output
+
+
+def test_no_output_is_replaced_and_uncalibrated_records_are_refused(trained, tmp_path):
+    from misfire_runs import runs_dataset
+
+    import jaxengine as je
+
+    d, model = trained
+    precious = tmp_path / "precious.h5"
+    precious.write_text("keep")
+    fired = d / "fired.h5"
+    r = _cli("predict", "misfire", "--model", model, "--data", fired, "--out", precious)
+    _error(r, str(precious), "--overwrite")
+    r = _cli("train", "misfire", "--data", fired, "--out", precious)
+    _error(r, str(precious), "--overwrite")
+    assert precious.read_text() == "keep"
+    ds = runs_dataset([_pattern(10, 2)], seed=4)
+    cal = ds.sensors["calibration"]
+    fields = {k: getattr(cal, k) for k in cal.__dataclass_fields__}
+    fields["tdc_angle_deg"] = np.full(1, np.nan)  # one record
+    ds = je.io.Dataset(
+        ops=ds.ops,
+        result=ds.result,
+        sensors={"calibration": je.io.PressureCalibration(**fields)},
+        spec=ds.spec,
+        meta=ds.meta,
+    )
+    bad = tmp_path / "no_tdc.h5"
+    je.io.save(bad, ds)
+    out = tmp_path / "p.h5"
+    r = _cli("predict", "misfire", "--model", model, "--data", bad, "--out", out)
+    _error(r, str(bad), "TDC not calibrated", "--uncalibrated")
+    r = _cli("predict", "misfire", "--model", model, "--data", bad, "--out", out, "--uncalibrated")
+    assert r.exit_code == 0, r.output
+    with h5py.File(out) as f:
+        assert f["misfire_pred"][...].tolist() == _pattern(10, 2).astype(int).tolist()
+    r = _cli("train", "misfire", "--data", bad, "--out", tmp_path / "m.toml")
+    _error(r, str(bad), "TDC not calibrated")
