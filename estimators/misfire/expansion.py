@@ -18,9 +18,10 @@ load, the governor or a run-down does to the mean speed. Each window's speed is 
 the time the crank takes to sweep it, so the noise of single tooth edges averages out.
 
 The threshold is learnt from training records whose verdict is known (`expansion_threshold`):
-midway between the lowest score of a fired training cycle and the highest of a misfired one, or
-with no misfire to learn from, below the lowest fired score by `ONE_CLASS_MARGIN` times its
-distance from the fired median.
+midway between the lowest score of a fired training cycle and the highest of a misfired one; with
+fired cycles only, midway between the lowest fired score and zero (a cycle without combustion does
+no gas work), or, when a fired cycle scores below zero, below the lowest fired score by
+`ONE_CLASS_MARGIN` times its distance from the fired median.
 """
 
 import numpy as np
@@ -29,8 +30,8 @@ import numpy as np
 HALF_WIDTH_DEG = 45.0
 """Half width of each speed window about its bottom dead centre (deg)."""
 ONE_CLASS_MARGIN = 1.0
-"""With fired training cycles only: how far below the lowest fired score the threshold lies,
-in units of that score's distance from the fired median."""
+"""With fired training cycles only, one of them scoring below zero: how far below the lowest
+fired score the threshold lies, in units of that score's distance from the fired median."""
 
 
 def _window_speed(theta, time_s, centre_deg, half_width_deg):
@@ -102,8 +103,9 @@ def speed_drop_score(crank_angle_deg, time_s, *, half_width_deg=45.0) -> np.ndar
 def expansion_threshold(fired_scores, misfire_scores=()) -> tuple[float, dict]:
     """(threshold, what it was learnt from) for scores of training cycles: a cycle scoring
     below the threshold is a misfire. Midway between the lowest fired score and the highest
-    misfired one when misfires are given and lie below; otherwise `ONE_CLASS_MARGIN` times the
-    fired median's distance to the lowest fired score below that lowest score.
+    misfired one when misfires are given and lie below; with fired scores only, midway between
+    the lowest and zero (no gas work), or `ONE_CLASS_MARGIN` times the fired median's distance
+    to the lowest fired score below it when that is not above zero.
 
     ValueError when there is no finite fired score, or when the misfired scores do not all lie
     below the fired ones (the statistic cannot tell them apart on these records).
@@ -131,6 +133,8 @@ def expansion_threshold(fired_scores, misfire_scores=()) -> tuple[float, dict]:
                 f"lowest fired one ({lo:.4g}); check the records' verdicts or their TDC"
             )
         return 0.5 * (lo + hi), facts
+    if lo > 0.0:
+        return 0.5 * lo, facts
     return lo - ONE_CLASS_MARGIN * max(med - lo, 1e-6), facts
 
 

@@ -56,7 +56,7 @@ def train_misfire(
 ):
     """Learn the misfire threshold from training records: midway between the lowest work proxy
     of a fired cycle and the highest of a motored one (the import's verdict from the pressure),
-    or below the fired cycles when no record is motored.
+    or, when no record is motored, midway between the lowest fired one and zero (no gas work).
 
     Example: `jaxengine train misfire --data train.h5 --out misfire.toml`
     """

@@ -80,5 +80,7 @@ def test_misfires_that_do_not_lie_below_the_fired_cycles_are_refused():
         expansion_threshold([0.01, 0.02], [0.015])
     with pytest.raises(ValueError, match="no finite score"):
         expansion_threshold([np.nan])
-    thr, facts = expansion_threshold([0.02, 0.03, 0.04])  # fired only: below the lowest
-    assert thr == pytest.approx(0.02 - (0.03 - 0.02)) and facts["n_misfire"] == 0
+    thr, facts = expansion_threshold([0.02, 0.04, 0.06])  # fired only: halfway to zero
+    assert thr == pytest.approx(0.01) and facts["n_misfire"] == 0
+    # a fired cycle below zero: below it by its distance from the median
+    assert expansion_threshold([-0.01, 0.03, 0.05])[0] == pytest.approx(-0.01 - 0.04)
