@@ -49,7 +49,9 @@ def import_files(
     compression_ratio: float | None = typer.Option(
         None, "--compression-ratio", help="Compression ratio (-)."
     ),
-    step_deg: float = typer.Option(0.5, "--step-deg", help="Crank-angle grid step (deg)."),
+    step_deg: float | None = typer.Option(
+        None, "--step-deg", help="Crank-angle grid step (deg; default 0.5, an angle file's own)."
+    ),
     tdc_deg: float | None = typer.Option(
         None,
         "--tdc-deg",
@@ -69,6 +71,21 @@ def import_files(
         "per-folder (one folder, the same channels: one mounting), all, or none (each its own; "
         "a motored TDC is still given to the fired records it fits). Each file's own estimates "
         "stay in meta['records'].",
+    ),
+    angle_zero_deg: float | None = typer.Option(
+        None,
+        "--angle-zero-deg",
+        help="Angle-domain files (--columns angle,pressure): the file angle of firing TDC; "
+        "default: found from the pressure (motored files first).",
+    ),
+    speed_rpm: float | None = typer.Option(
+        None, "--speed-rpm", help="Angle-domain files: the engine speed (rpm), the file has none."
+    ),
+    absolute: bool | None = typer.Option(
+        None,
+        "--absolute/--relative",
+        help="Angle-domain files: the pressure is absolute, or to be pegged on its compression; "
+        "default: absolute unless its levels say otherwise.",
     ),
     skip_broken: bool = typer.Option(
         False,
@@ -113,6 +130,14 @@ def import_files(
             conrod_mm=conrod_mm,
             compression_ratio=compression_ratio,
         )
+        from jaxengine.recording.angle_axis import is_angle_domain
+
+        cmap = None if channel_map is None else str(channel_map)
+        angle = bool(files) and is_angle_domain(files[0], columns=columns, channel_map=cmap)
+        if angle:
+            done, errors, summary = _import_angle(
+                files, spec, columns, cmap, angle_zero_deg, speed_rpm, absolute, step_deg, motored
+            )
         options = ImportOptions(
             columns=columns,
             channel_map=None if channel_map is None else str(channel_map),
@@ -120,17 +145,19 @@ def import_files(
             wheel=wheel,
             encoder_lines=encoder,
             index=index,
-            step_deg=step_deg,
+            step_deg=0.5 if step_deg is None else step_deg,
             tdc_angle_deg=tdc_deg,
             motored=motored,
             shared_calibration=shared_calibration,
         )
-        with progress_bar("importing", total=2 * len(files), unit="step", what="steps") as bar:
-            done, errors = import_recordings(files, spec, options, progress=bar)
+        if not angle:
+            with progress_bar("importing", total=2 * len(files), unit="step", what="steps") as bar:
+                done, errors = import_recordings(files, spec, options, progress=bar)
+            summary = type(done[0]).summary_line if done else str
         for rec in done:
             for note in rec.notes:
                 typer.echo(f"note: {rec.info['name']}: {note}", err=True)
-            typer.echo(rec.summary_line())
+            typer.echo(summary(rec))
         for e in errors:
             typer.echo(f"error: {e.message}", err=True)
         if errors and not skip_broken:
@@ -142,3 +169,21 @@ def import_files(
             raise CliError("no recording imported: nothing written")
         jio.save(out, records_dataset(done, spec), overwrite=overwrite)
     typer.echo(f"wrote {out}: {plural(len(done), 'recording')}", err=True)
+
+
+def _import_angle(files, spec, columns, cmap, zero, rpm, absolute, step, motored):
+    """(imported, errors, summary line) of angle-domain files (`recording.angle_import`)."""
+    from jaxengine.recording.angle_batch import angle_summary_line, import_angle_recordings
+    from jaxengine.recording.angle_import import AngleOptions
+
+    options = AngleOptions(
+        columns=columns,
+        channel_map=cmap,
+        angle_zero_deg=zero,
+        speed_rpm=rpm,
+        absolute=absolute,
+        step_deg=step,
+        motored=motored,
+    )
+    done, errors = import_angle_recordings(files, spec, options)
+    return done, errors, angle_summary_line

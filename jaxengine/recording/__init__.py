@@ -16,6 +16,20 @@ and gains), or else classified from their signals with the guess said in `notes`
     ```
 """
 
+from .angle_axis import (
+    AngleRecording as AngleRecording,
+    is_angle_domain as is_angle_domain,
+    looks_like_angle_axis as looks_like_angle_axis,
+    read_angle_recording as read_angle_recording,
+)
+from .angle_batch import (
+    angle_summary_line as angle_summary_line,
+    import_angle_recordings as import_angle_recordings,
+)
+from .angle_import import (
+    AngleOptions as AngleOptions,
+    calibrate_angle_recording as calibrate_angle_recording,
+)
 from .assemble import (
     MIN_SAMPLES as MIN_SAMPLES,
     RATE_TOLERANCE as RATE_TOLERANCE,
@@ -58,6 +72,7 @@ from .pipeline import (
 from .raw import ROLES as ROLES, RawRecording as RawRecording
 from .read import SUFFIXES as SUFFIXES, read_recording as read_recording, read_table as read_table
 from .synthetic import synthetic_recording as synthetic_recording
+from .synthetic_angle import write_angle_recording as write_angle_recording
 from .table import (
     Column as Column,
     Table as Table,
