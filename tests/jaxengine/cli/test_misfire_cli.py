@@ -151,3 +151,16 @@ def test_no_output_is_replaced_and_uncalibrated_records_are_refused(trained, tmp
         assert f["misfire_pred"][...].tolist() == _pattern(10, 2).astype(int).tolist()
     r = _cli("train", "misfire", "--data", bad, "--out", tmp_path / "m.toml")
     _error(r, str(bad), "TDC not calibrated")
+
+
+def test_a_threshold_from_fired_records_alone_still_finds_the_misfires(trained, tmp_path):
+    d, _ = trained
+    model = tmp_path / "fired_only.toml"
+    r = _cli("train", "misfire", "--data", d / "fired.h5", "--out", model)
+    assert r.exit_code == 0 and "0 motored cycles" in r.output, r.output
+    pattern = _pattern(12, 2, 7)
+    test = save_runs(tmp_path / "t.h5", [pattern], seed=9)
+    out = tmp_path / "p.h5"
+    assert _cli("predict", "misfire", "--model", model, "--data", test, "--out", out).exit_code == 0
+    with h5py.File(out) as f:
+        np.testing.assert_array_equal(f["misfire_pred"][...].astype(bool), pattern)
