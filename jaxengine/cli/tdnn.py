@@ -229,7 +229,9 @@ def train_tdnn(
         "train on its records alone; with --data pretrain on them, fine-tune on the data.",
     ),
     twin_records: int = typer.Option(60, help="records simulated from the --twin."),
-    twin_cycles: int = typer.Option(12, help="cycles per --twin record."),
+    twin_cycles: int = typer.Option(
+        30, help="cycles per --twin record (its last --val-fraction validates)."
+    ),
     twin_speed_rpm: float = typer.Option(
         None, help="speed (rev/min) of the --twin's records where neither it nor --data says."
     ),

@@ -133,6 +133,15 @@ def train_on_twin(twin: Path, data, real, fit_kw: dict, *, val_fraction, twin_kw
 
     t_recs, t_points, facts = twin_data(twin, data, **twin_kw)
     t_learn, t_val = split(t_recs, val_fraction)
+    k = int(fit_kw["config"])
+    short = min(len(x) for x, _ in t_val)
+    if short <= k:
+        need = int(np.ceil(twin_kw["n_cycles"] * (k + 1) / short)) + 1
+        raise ValueError(
+            f"--twin-cycles {twin_kw['n_cycles']}: the validation part (--val-fraction "
+            f"{val_fraction:g}) of a twin record has {short} samples, not more than --delays "
+            f"{k}; give --twin-cycles {need} or more"
+        )
     model, info = fit.fit_tdnn(t_learn, val_records=t_val, **fit_kw)
     if real is None:  # B1 on twin data: the records spread around the same twin record
         return model, info, t_learn, t_val, t_points, {**facts, "regime": "b"}

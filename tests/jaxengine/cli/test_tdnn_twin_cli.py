@@ -49,6 +49,10 @@ def test_regime_b_trains_on_the_twin_alone(tmp_path):
     meta = read_header(out)[0]["meta"]
     assert meta["regime"] == "b" and meta["twin_records"] == 3 and meta["data"] == []
     assert np.isfinite(meta["val_r2"])
+    # 4 cycles leave too short a validation part for K = 200 at --val-fraction 0.1
+    short = [*TINY[:-2], "--val-fraction", 0.1]
+    r = _train("--twin", twin, "--twin-speed-rpm", 3000, "--out", tmp_path / "s.eqx", *short)
+    assert r.exit_code != 0 and "--twin-cycles 4" in r.output and "or more" in r.output
 
 
 def test_twin_bad_input_is_one_clear_line(tmp_path):
