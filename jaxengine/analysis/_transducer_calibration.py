@@ -177,6 +177,8 @@ def calibrate_transducer(
             f"voltage has {u.shape[1]} samples per cycle but crank_angle_deg has {th.shape[0]} "
             f"and volume_m3 {v.shape[-1]}: they must match"
         )
+    # one volume for all cycles stays one row: the exponent grid's powers are taken once
+    v_rows = v[None] if v.ndim == 1 else v
     v = np.broadcast_to(v, u.shape)
     if not np.all(np.isfinite(v)) or not np.all(v > 0):
         raise ValueError("volume_m3 must be finite and positive (m^3); is it in cm^3?")
@@ -191,7 +193,7 @@ def calibrate_transducer(
     w = ((th >= lo) & (th <= hi)).astype(np.float64)[None].repeat(u.shape[0], 0)
     finite = np.all(np.isfinite(u), axis=-1)
     uf = np.where(finite[:, None], u, 0.0)
-    lnv = np.log(v)
+    lnv = np.log(v_rows)
     # compression: u rises with 1/V on the window (b > 0) by more than the noise
     _, b0, rss0, _ = _lin_fit(uf, 1 / v, w)
     inv = np.where(w > 0, 1 / v, np.nan)

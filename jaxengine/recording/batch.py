@@ -28,6 +28,7 @@ from .pipeline import (
 )
 from .shared_calibration import (
     check_scope,
+    feasible_tdc,
     gain_groups,
     gain_members,
     mounting_of,
@@ -121,9 +122,12 @@ def import_recordings(
     return [imported[i] for i in order], [errors[i] for i in sorted(errors)]
 
 
+_AFTER_TDC = (-5.0, 35.0)  # deg: where a fired compression peak lies after TDC, with margin
+
+
 def _same_setup(phase, tdc: float) -> bool:
     after = (compression_peak_deg(phase) - tdc + 180.0) % 360.0 - 180.0
-    return -5.0 <= after <= 35.0
+    return _AFTER_TDC[0] <= after <= _AFTER_TDC[1]
 
 
 def _line(e: BaseException, path: str) -> str:
@@ -169,12 +173,18 @@ def _share_tdc(imported, conditioned, keys, spec, options) -> None:
         def consistent(j, tdc, members=members):
             return _same_setup(conditioned[members[j]].phase, tdc)
 
-        for cluster in tdc_clusters(angles, consistent):
+        peaks = [compression_peak_deg(conditioned[i].phase) for i in members]
+        # one TDC that every record's peak allows; else clusters of records that agree
+        one = len(members) >= 2 and feasible_tdc(angles, peaks, _AFTER_TDC) is not None
+        clusters = [list(range(len(members)))] if one else tdc_clusters(angles, consistent)
+        for cluster in clusters:
             idx = [members[j] for j in cluster]
             own = [imported[i].calibration for i in idx]
             tdc, std = pooled_tdc(
                 [float(c.tdc_angle_deg) for c in own], [float(c.tdc_angle_std_deg) for c in own]
             )
+            moved = feasible_tdc([angles[j] for j in cluster], [peaks[j] for j in cluster])
+            tdc = tdc if moved is None else moved
             for i, c in zip(idx, own, strict=True):
                 try:
                     rec = calibrate_recording(

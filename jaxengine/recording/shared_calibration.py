@@ -5,11 +5,13 @@ mounting (one folder, one day, the same channels), but each file's own estimate 
 them: the gain, pegged on each file's own exhaust stroke, by 5-20 % between repeats of the
 genset recordings, and IMEP with it. Pooled over the mounting's files the scatter averages out:
 
-- TDC: the circular median of the files' own estimates (a motored TDC is already shared by
-  `import_recordings`); a file joins only where its compression peak lies where it would for
-  that TDC (a wheel mounted anew moves it); the others form a cluster of their own or keep theirs.
-  Its uncertainty: the median's standard error and the files' median own uncertainty (the part
-  pooling does not average, e.g. a fired peak's lead), together.
+- TDC: the fired records that found their own share the circular median of their estimates,
+  moved to where every record's compression peak allows it (a fired peak lies from 5 deg
+  before to 35 deg after TDC: the lightest load bounds TDC from above, `feasible_tdc`); where no
+  one TDC fits them all, the records that agree with the median of those left form clusters
+  (`tdc_clusters`). A motored TDC is already shared by `import_recordings`. Its uncertainty:
+  the median's standard error and the files' median own uncertainty (the part pooling does not
+  average, e.g. a fired peak's lead), together.
 - gain: from all the files' exhaust references together, p_ref / (the cycle-weighted mean of
   the files' reference voltages above the zero), over the files that share a TDC (within
   0.5 deg); a file whose own gain is more than 30 % (and 4 robust deviations) from the others'
@@ -165,6 +167,28 @@ def with_gain(rec: ImportedRecording, gain: float, gain_std: float, shared: int)
         "gain_shared_by": int(shared),
     }
     return dataclasses.replace(rec, result=result, calibration=cal, info=info)
+
+
+def feasible_tdc(own_deg, peak_deg, after_deg=(-5.0, 35.0)) -> float | None:
+    """One TDC (wheel deg) for fired records of one mounting: the circular median of their own
+    estimates `own_deg` [k], moved into the range where every record's compression peak
+    `peak_deg` [k] lies `after_deg` after it (a fired peak follows TDC by more at a higher
+    load, so the lightest load bounds it from above and the heaviest from below); None when no
+    TDC fits them all (another mounting among them).
+
+    !!! example
+        ```python
+        from jaxengine.recording.shared_calibration import feasible_tdc
+        # own estimates from the peak less 15 deg; the light-load peak at 72 bounds TDC by 77
+        feasible_tdc([78.0, 79.0, 57.0], [93.0, 94.0, 72.0])       # 77.0
+        ```
+    """
+    med = circular_median_deg(own_deg)
+    rel = (np.asarray(peak_deg, np.float64) - med + 180.0) % 360.0 - 180.0
+    lo, hi = float(np.max(rel)) - after_deg[1], float(np.min(rel)) - after_deg[0]
+    if lo > hi:
+        return None
+    return float((med + min(max(0.0, lo), hi)) % 360.0)
 
 
 def tdc_clusters(angles_deg, consistent) -> list[list[int]]:

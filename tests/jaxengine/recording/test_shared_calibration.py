@@ -7,15 +7,18 @@ import pathlib
 import numpy as np
 import pytest
 
+import jaxengine as je
 from jaxengine.recording import (
     ImportOptions,
     engine_for_recording,
     import_recordings,
+    records_dataset,
     synthetic_recording,
 )
 from jaxengine.recording.shared_calibration import (
     check_scope,
     circular_median_deg,
+    feasible_tdc,
     gain_members,
     pooled_gain,
     pooled_tdc,
@@ -69,6 +72,16 @@ def test_the_mounting_shares_one_gain_and_one_tdc(imported):
     assert other.info["tdc_from"] == "this record" and "gain_own_pa_per_v" not in other.info
 
 
+def test_the_own_estimates_are_saved_with_the_records(imported, tmp_path):
+    _, shared = imported
+    je.io.save(tmp_path / "rec.h5", records_dataset(shared, SPEC))
+    records = je.io.load(tmp_path / "rec.h5").meta["records"]
+    assert [r["gain_own_pa_per_v"] for r in records[:5]] == [
+        r.info["gain_own_pa_per_v"] for r in shared[:5]
+    ]
+    assert records[0]["tdc_own_method"] == shared[0].info["tdc_own_method"]
+
+
 def test_the_pooled_gain_is_closer_to_the_truth_than_the_files_own(imported):
     _, shared = imported
     a = shared[:5]
@@ -97,6 +110,14 @@ def test_pooling_helpers():
     assert g == pytest.approx(1.0 / (0.25 * 1.0 + 0.75 / 1.5))
     assert s > 0.05 * g / 1.05 * 0.99  # at least the reference level's own uncertainty
     assert gain_members([1.0, 1.1, 0.95, 2.0]).tolist() == [True, True, True, False]
+    # peak-based estimates (peak - 15 deg): the median 78 would put the no-load peaks (72)
+    # 6 deg before TDC, more than a fired peak can precede it: moved to 77, 5 deg (the margin)
+    peaks = [95.0, 94.0, 93.0, 72.0, 72.5]
+    assert feasible_tdc([p - 15.0 for p in peaks], peaks) == pytest.approx(77.0)
+    # where the median fits every peak it stays
+    assert feasible_tdc([78.0, 79.0, 80.0], [93.0, 94.0, 95.0]) == pytest.approx(79.0)
+    # a peak 60 deg from the others: no one TDC fits them all
+    assert feasible_tdc([78.0, 79.0, 139.0], [93.0, 94.0, 154.0]) is None
     with pytest.raises(ValueError, match="shared_calibration='per-file'"):
         check_scope("per-file")
 
