@@ -18,7 +18,9 @@ Output HDF5 (one dataset per name, leading axis the operating point):
 | `ops/<field>` | [n_ops] | the operating points |
 
 `valid = 0` exactly where `pressure_pred` is not finite over the whole cycle, and each such cycle
-says why in `invalid_reason`.
+says why in `invalid_reason`. Imported records (`--data rec.h5`, repeatable) are observed from
+their wheel edges with a law identified on `--design` recordings and give the per-cycle
+prediction file of every `predict` verb instead (`jaxengine.cli.observe_records`).
 
 !!! example
     ```bash
@@ -45,11 +47,11 @@ INVALID_REASONS = {
 
 
 def observe(
-    data: Path = typer.Option(
+    data: list[Path] = typer.Option(
         ...,
         "--data",
-        help="A jaxengine dataset (run.h5) with the wheel "
-        "sensor (tooth edge times) and a spark-ignition spec.",
+        help="A jaxengine dataset (run.h5) with the wheel sensor (tooth edge times) and a "
+        "spark-ignition spec, or imported records (rec.h5; repeat for several files).",
     ),
     out: Path = typer.Option(..., "--out", help="Output HDF5 file (obs.h5)."),
     mode: str = typer.Option(
@@ -62,6 +64,26 @@ def observe(
         help="Only the on-line (causal) observer; by default each recorded cycle's pressure is "
         "refined offline with its heat-release law fitted to the speed over the cycle.",
     ),
+    design: list[Path] = typer.Option(
+        None,
+        "--design",
+        help="Imported records: design recordings (one file per operating point) whose "
+        "calibrated pressure gives the observer's Wiebe law; repeatable.",
+    ),
+    engine: str = typer.Option(
+        None, "--engine", help="Imported records: the crank model, a preset or a twin TOML."
+    ),
+    intake_pressure: float = typer.Option(
+        None,
+        "--intake-pressure",
+        help="Imported records: their intake pressure (bar); default the design point's.",
+    ),
+    uncalibrated: bool = typer.Option(
+        False,
+        "--uncalibrated",
+        help="Imported records: accept records whose TDC or gain is not calibrated "
+        "(pressure_true in V).",
+    ),
 ):
     """Estimate cylinder pressure, speed and heat release from the tooth edge times; flag
     misfires per cylinder (paper 000's Luenberger sliding-mode observer).
@@ -70,10 +92,31 @@ def observe(
     --engine si-1cyl --speed 2000 --intake-pressure 0.8 --cycles 10 --out run.h5`
     (`pressure_pred` refined offline, `pressure_online` the causal observer's; `--online` for
     that alone). A cycle whose estimate is not finite over the whole cycle has `valid = 0` and
-    its reason in `invalid_reason`.
+    its reason in `invalid_reason`. Imported records (`jaxengine import`): `jaxengine observe
+    --data test.h5 --design train.h5 --engine genset-196 --out pred.h5` writes the per-cycle
+    prediction file of every `predict` verb.
     """
     with one_line_errors(KeyError):
-        _observe(data, out, mode, overwrite, online)
+        from jaxengine.cli.measured_data import load_measured
+
+        if Path(data[0]).exists() and load_measured(data[0]) is not None:
+            from jaxengine.cli.observe_records import observe_records_file
+
+            check_output(out, overwrite)
+            observe_records_file(
+                data,
+                design or [],
+                out,
+                engine=engine,
+                intake_pressure=intake_pressure,
+                uncalibrated=uncalibrated,
+                online=online,
+                mode=mode,
+            )
+            return
+        if len(data) > 1:
+            raise ValueError("--data: observe simulated datasets one at a time")
+        _observe(data[0], out, mode, overwrite, online)
 
 
 def invalid_reasons(obs):
@@ -116,9 +159,8 @@ def _observe(data, out, mode, overwrite, online=False):
     ds = je.io.load(data)
     if isinstance(ds.result, je.io.MeasuredResult):
         raise ValueError(
-            f"{data}: imported records; the observer needs each cycle's combustion law and the "
-            "intake pressure, which a record does not hold: observe simulated datasets (the "
-            "TDNN and the MFB50 sensor take records: `jaxengine predict tdnn|lolimot`)"
+            f"{data}: imported records; give them with --design (the law's recordings) and "
+            "--engine (the crank model)"
         )
     if ds.spec is None:
         raise ValueError(f"{data}: the dataset holds no engine spec")
