@@ -15,7 +15,9 @@ probability raised to `MISFIRE_RATE` (30 % of misfires partial: the burn stops a
 the charge), through the same sensor path: the 60-2 wheel's edge times, interpolated at the
 crank-angle grid, give each cycle's score. Two thresholds are scored on the test runs (other
 seeds): the one learnt on the real training records, applied unchanged, and one learnt on
-simulated training runs (fired and complete misfires).
+simulated training runs (fired and complete misfires). On the real records the threshold learnt
+without the motored training record (midway between the lowest fired score and zero) is scored
+too.
 
 Baselines: "always fired" (no detection, no false alarm) and a threshold on the cycle's
 mean-speed drop (first against last 90 deg of the cycle, `speed_drop_score`), learnt by the same
@@ -203,6 +205,17 @@ def twin_scores(sim, thr, base_thr) -> dict:
     return out
 
 
+def _provenance() -> dict:
+    """The commit when the results were written and the library files that differed from it."""
+    import subprocess
+
+    git = lambda *a: subprocess.run(
+        ["git", *a], capture_output=True, text=True, cwd=ROOT, check=False
+    ).stdout.strip()
+    changed = git("status", "--porcelain", "jaxengine", "estimators")
+    return {"commit": git("rev-parse", "HEAD"), "library_files_uncommitted": changed.splitlines()}
+
+
 def main() -> None:
     if not DATA.is_dir():
         raise SystemExit(f"the genset recordings are not at {DATA}")
@@ -217,6 +230,8 @@ def main() -> None:
     base_thr = best_threshold(cat(tr_f, "drop"), cat(tr_m, "drop"))
     truth = np.concatenate([np.full(r["score"].size, r["motored"]) for r in test])
     real = _scored(cat(test, "score"), cat(test, "drop"), truth, thr, base_thr)
+    thr_fired, _ = expansion_threshold(cat(tr_f, "score"))  # no motored training record
+    real["detector_fired_training_only"] = _rates(cat(test, "score") < thr_fired, truth)
     alarms = [
         {"file": r["file"], "cycle_score": float(s), "imep_bar": float(i)}
         for r in test
@@ -251,6 +266,7 @@ def main() -> None:
     )
     res = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+        "provenance": _provenance(),
         "load_average": os.getloadavg()[0],
         "detector": "estimators.misfire.expansion (half width 45 deg)",
         "targets": {"detection_rate_min": 0.99, "false_alarm_rate_max": 0.001},
@@ -262,6 +278,7 @@ def main() -> None:
             "test_records": len(test),
             "threshold": thr,
             "threshold_facts": facts,
+            "threshold_fired_training_only": thr_fired,
             "baseline_threshold": base_thr,
             "test": real,
             "false_alarm_cycles": alarms,
