@@ -1088,7 +1088,11 @@ def _misfire_real_section(d: dict) -> str:
 
     head = ["on the test cycles", "detection", "false alarms"]
     s.append("Real records (motored test cycles; fired test cycles):\n")
-    s.append(table(head, rows(real["test"])))
+    real_rows = rows(real["test"])
+    if "detector_fired_training_only" in real["test"]:
+        cells = _misfire_rate_cells(real["test"]["detector_fired_training_only"])
+        real_rows.insert(1, ["the same, learnt without the motored training record", *cells])
+    s.append(table(head, real_rows))
     s.append(
         f"Simulated misfires of the twin (`{twin['preset']}` at {num(twin['speed_rpm'], 0)} rpm, "
         f"intake {', '.join(num(p, 2) for p in twin['intake_pressure_bar'])} bar, misfire "
