@@ -25,8 +25,19 @@ def test_labels_per_operating_point_cycle_and_cylinder():
     assert lab["mfb50"][0, 0, 1] > lab["mfb50"][0, 0, 0] + 5.0
 
 
-def test_observe_refuses_imported_records(tmp_path):
+def test_observe_imported_records_needs_the_crank_model_and_the_design(tmp_path):
     rec = save(tmp_path / "rec.h5", n_records=1)
     r = CliRunner().invoke(app, ["observe", "--data", str(rec), "--out", str(tmp_path / "o.h5")])
-    assert r.exit_code == 1 and "imported records" in r.output and "predict tdnn" in r.output
+    assert r.exit_code == 1 and "imported records" in r.output and "--engine" in r.output
+    args = [
+        "observe",
+        "--data",
+        str(rec),
+        "--engine",
+        "genset-196",
+        "--out",
+        str(tmp_path / "o.h5"),
+    ]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 1 and "--design" in r.output and "calibrated pressure" in r.output
     assert not (tmp_path / "o.h5").exists()
