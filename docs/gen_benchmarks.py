@@ -1775,6 +1775,70 @@ def page_tdnn() -> str:
     )
     s.append(source("tdnn_self_supervised"))
     s.append(_tdnn_real_section(load("tdnn_real")))
+    s.append(_tdnn_sim_to_real_section(load("tdnn_sim_to_real")))
+    return "\n".join(s)
+
+
+def _tdnn_sim_to_real_section(d: dict) -> str:
+    """Sim-to-real: the TDNN trained on real records (a), on the twin's (b), on both (c)."""
+    tw = d["twin"]
+    ip, rpm = tw["intake_pressure_bar_range"], tw["speed_rpm_range"]
+    med = tw["twin_train_medians"]
+    s = ["## Sim-to-real: real records, the twin's, or both\n"]
+    s.append(
+        f"`benchmarks/tdnn_sim_to_real.py`, with the split of the section above. The twin is "
+        f"identified (`jaxengine fit twin`, {num(tw['identify_s'], 0)} s) from "
+        f"{len(tw['fitted_on'])} training records only (fired ones round robin over the states, "
+        f"and the run-downs); on them its mean cycle is "
+        f"{num(med['pressure_rms_pct'], 1)} % of the peak off (RMS), its IMEP "
+        f"{num(med['imep_err_pct'], 0)} % and its speed ripple {num(med['ripple_rms_pct'], 0)} % "
+        f"(medians). **(a)** learns from the {d['train_records']} real training records; **(b)** "
+        f"from {tw['twin_records']} twin records of {tw['twin_cycles']} cycles "
+        f"(`fit.tdnn.twin_data`: {num(rpm[0], 0)}-{num(rpm[1], 0)} rpm, intake pressure "
+        f"{num(ip[0], 2)}-{num(ip[1], 2)} bar around the fitted records, cycle-to-cycle "
+        "variation, the recorded wheel with its pitch errors, 1 us edge jitter), validated on "
+        f"{tw['twin_val_records']} further twin records: no real pressure at all; **(c)** is "
+        "(b)'s network fine-tuned on the real training records (`fit.tdnn.fine_tune_tdnn`: "
+        "ridge least squares towards its FIR, then Adam, the real validation records choosing). "
+        "K and steps as above; scores on the same test cycles, medians.\n"
+    )
+    names = {
+        "a_real": "(a) real records only",
+        "b_twin": "(b) twin records only",
+        "c_twin_then_real": "(c) twin, fine-tuned on real",
+        "B0": "B0 (mean cycle)",
+        "B1": "B1 (map)",
+    }
+    rows = []
+    for key, label in names.items():
+        x = d["overall"][key]
+        rows.append(
+            [label, num(x["r2"], 3), pct(x["pmax_error"]), num(x["pmax_deg_error"], 1)]
+            + [pct(x["imep_error"]), num(x["mfb50_error_deg"], 1), num(x["skill_imep"], 2)]
+        )
+    head = [f"{d['overall']['B1']['n_cycles']} test cycles", "R²", "Pmax err", "Ploc err (deg)"]
+    s.append(table(head + ["IMEP err", "MFB50 err (deg)", "skill IMEP"], rows))
+    o, r = d["overall"], d["regimes"]
+    beats = lambda k: o[k]["r2"] > o["B1"]["r2"] and o[k]["pmax_error"] < o["B1"]["pmax_error"]  # noqa: E731
+    tag = lambda k: names[k].split(" ")[0]  # noqa: E731
+    c, a = o["c_twin_then_real"], o["a_real"]
+    s.append(
+        "Beats B1 on R² and Pmax error: "
+        + ", ".join(f"{tag(k)} {met(beats(k))}" for k in r)
+        + ". What the twin is worth, (c) against (a): R² "
+        + num(c["r2"] - a["r2"], 3, sign=True)
+        + ", Pmax error "
+        + pct(c["pmax_error"] - a["pmax_error"], 1, sign=True)
+        + "; (b) against (a): R² "
+        + num(o["b_twin"]["r2"] - a["r2"], 3, sign=True)
+        + ", Pmax error "
+        + pct(o["b_twin"]["pmax_error"] - a["pmax_error"], 1, sign=True)
+        + ". Models kept: "
+        + ", ".join(f"{tag(k)} {x['kept']} (ridge {x['ridge']:g})" for k, x in r.items())
+        + f". Twin records simulated in {num(tw['simulate_s'], 0)} s; load average "
+        + f"{num(d['load_average'], 1)} on {d['machine']}.\n"
+    )
+    s.append(source("tdnn_sim_to_real"))
     return "\n".join(s)
 
 
