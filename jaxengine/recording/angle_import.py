@@ -161,26 +161,34 @@ def _peg(rec: AngleRecording, vals, grid, vol, cr, absolute, path) -> _Pegged:
 
 
 def _tdc_offset(p, vol, grid, search) -> tuple[float, float, float]:
-    """(offset deg, its standard error, loss angle deg): the median over the cycles."""
+    """(offset deg, its standard error, loss angle deg) of the cycles' mean (the cycles of one
+    file share their angle axis, and the mean's noise is sqrt(n) times lower: on the depcik
+    motored file half the single cycles are refused for noise), else the median over the
+    cycles; the error from the cycles' spread."""
     n = p.shape[0]
+    mean = np.nanmean(p, axis=0)[None]
     # padded with NaN cycles (flagged, not fitted) to a multiple of 16: one compiled program
-    # for files of 1 to 16 cycles
-    padded = np.concatenate([p, np.full(((-n) % 16, p.shape[1]), np.nan)])
+    # for files of 1 to 15 cycles
+    rows = np.concatenate([mean, p])
+    padded = np.concatenate([rows, np.full(((-(n + 1)) % 16, p.shape[1]), np.nan)])
     est = analysis.tdc_estimate(
         padded, vol, grid, search_deg=search, loss_angle_range_deg=(-1.0, 3.0)
     )
-    ok = np.asarray(est.ok)[:n]
-    d = np.asarray(est.offset_deg)[:n][ok]
-    if d.size == 0:
+    ok = np.asarray(est.ok)[: n + 1]
+    offset = np.asarray(est.offset_deg)[: n + 1]
+    loss_all = np.asarray(est.loss_angle_deg)[: n + 1]
+    d = offset[1:][ok[1:]]
+    if ok[0]:
+        med, loss = float(offset[0]), float(loss_all[0])
+    elif d.size:
+        losses = loss_all[1:][ok[1:]]
+        losses = losses[np.isfinite(losses)]
+        med, loss = float(np.median(d)), float(np.median(losses)) if losses.size else np.nan
+    else:
         return float("nan"), float("nan"), float("nan")
-    loss_all = np.asarray(est.loss_angle_deg)[:n][ok]
-    loss = (
-        float(np.median(loss_all[np.isfinite(loss_all)])) if np.isfinite(loss_all).any() else np.nan
-    )
-    med = float(np.median(d))
     if d.size < 3:
         return med, float(np.asarray(est.mean_std_deg)), loss
-    return med, 1.25 * 1.4826 * float(np.median(np.abs(d - med))) / np.sqrt(d.size), loss
+    return med, 1.25 * 1.4826 * float(np.median(np.abs(d - np.median(d)))) / np.sqrt(d.size), loss
 
 
 def calibrate_angle_recording(
