@@ -834,6 +834,114 @@ SUMMARY_HEADER = [
 ]
 
 
+def _angle_import_section(d: dict) -> str:
+    """The angle-domain import of the depcik and LibICE traces beside their hand analysis."""
+    s = ["## Importing angle-domain traces\n"]
+    s.append(
+        "`benchmarks/import_angle_domain.py` imports the depcik motored and fired files together "
+        "and the four LibICE windows with `jaxengine import`'s angle-domain path, with only the "
+        "geometry given (layout, units, motored or fired, TDC and pegging found by the "
+        "importer), and sets its figures beside the hand analysis above (same records, same "
+        "`analyze_record`). The TDC offset is the file's zero after TDC (deg).\n"
+    )
+    dep = d["depcik"]
+    mo, fi = dep["motored"], dep["fired"]
+    t = mo["tdc_offset_deg"]
+    s.append(
+        table(
+            ["Yanmar motored", "import", "by hand", "difference"],
+            [
+                [
+                    "TDC offset, nominal CR (deg)",
+                    num(t["import"], 2, sign=True) + f" ({mo['calibration']['tdc_method']})",
+                    num(t["hand_nominal_cr"], 2, sign=True),
+                    num(t["difference_nominal_cr"], 2, sign=True),
+                ],
+                [
+                    f"… hand with CR fitted ({num(t['hand_cr_estimate'], 1)})",
+                    num(t["import"], 2, sign=True),
+                    num(t["hand_cr_fitted"], 2, sign=True),
+                    num(t["difference_cr_fitted"], 2, sign=True),
+                ],
+                [
+                    "loss angle (deg)",
+                    num(mo["calibration"]["loss_angle_deg"], 2),
+                    "–",
+                    "–",
+                ],
+            ],
+        )
+    )
+    names = {
+        "imep_bar": ("IMEP (bar)", 2),
+        "cov_imep_pct": ("COV of IMEP (%)", 2),
+        "pmax_bar": ("pmax (bar)", 1),
+        "pmax_deg": ("pmax at (deg)", 2),
+        "mfb50_deg": ("MFB50 (deg)", 1),
+    }
+
+    def rows(feats):
+        return [
+            [label, num(feats[k]["import"], nd), num(feats[k]["hand"], nd),
+             num(feats[k]["difference"], nd, sign=True)]
+            for k, (label, nd) in names.items()
+        ]  # fmt: skip
+
+    fc = fi["calibration"]
+    s.append(
+        f"The fired file: TDC from the {fc['tdc_from']} (its own attempt: "
+        f"{num(fc['own_tdc_offset_deg'], 2, sign=True)} deg, {fc['own_tdc_method']}); by hand "
+        "it was moved by the motored offset at the nominal CR. BMEP from the brake torque: "
+        f"{num(fi['bmep_from_brake_torque_bar'], 2)} bar.\n"
+    )
+    s.append(
+        table(
+            ["Yanmar fired 18 N·m", "import", "by hand, moved by the motored δ", "difference"],
+            rows(fi["features_vs_hand_corrected"]),
+        )
+    )
+    lib = {k: v for k, v in d["libice"].items() if isinstance(v, dict)}
+    s.append(
+        table(
+            [
+                "LibICE",
+                "TDC (method)",
+                "TDC δ import / hand (deg)",
+                "peg check n = 1.32 import / hand (bar)",
+                "T_IVC import / hand (K)",
+                "IMEP import / hand (bar)",
+                "pmax import / hand (bar)",
+                "MFB50 import / hand (deg)",
+            ],
+            [
+                [
+                    k,
+                    v["calibration"]["tdc_method"],
+                    f"{num(v['tdc_offset_deg']['import'], 2, sign=True)} / "
+                    f"{num(v['tdc_offset_deg']['hand_nominal_cr'], 2, sign=True)}",
+                    f"{num(v['pegging_offset_bar_n132']['import'], 2, sign=True)} / "
+                    f"{num(v['pegging_offset_bar_n132']['hand'], 2, sign=True)}",
+                    f"{num(v['t_ivc_k']['import'], 0)} / {num(v['t_ivc_k']['hand'], 0)}",
+                    f"{num(v['features']['imep_bar']['import'], 2)} / "
+                    f"{num(v['features']['imep_bar']['hand'], 2)}",
+                    f"{num(v['features']['pmax_bar']['import'], 1)} / "
+                    f"{num(v['features']['pmax_bar']['hand'], 1)}",
+                    f"{num(v['features']['mfb50_deg']['import'], 1)} / "
+                    f"{num(v['features']['mfb50_deg']['hand'], 1)}",
+                ]
+                for k, v in lib.items()
+            ],
+        )
+    )
+    s.append(
+        f"Import wall time: depcik {num(dep['import_wall_s'], 1)} s, LibICE "
+        f"{num(d['libice']['import_wall_s'], 1)} s (load average {num(d['load_average'], 1)}, "
+        "compilation included).\n"
+    )
+    s.append(source("import_angle_domain"))
+    return "\n".join(s)
+
+
 def page_real_data() -> str:
     d = load("analysis_real_data")
     dep, ram, bal = d["depcik"], d["ramognino"], d["ballerini"]
@@ -973,6 +1081,7 @@ def page_real_data() -> str:
         s.append("Reader notes recorded with the records:\n")
         s.append("\n".join(f"- {n}" for n in notes) + "\n")
     s.append(source("analysis_real_data"))
+    s.append(_angle_import_section(load("import_angle_domain")))
     s.append(_import_section(load("import_real")))
     s.append(_misfire_real_section(load("misfire_real")))
     return "\n".join(s)
