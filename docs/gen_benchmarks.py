@@ -1507,6 +1507,7 @@ def page_observer() -> str:
     )
     s.append(source("observer_calibrate"))
     s.append(_observer_map_section(load("observer_map")))
+    s.append(_observer_real_section(load("observer_real")))
     return "\n".join(s)
 
 
@@ -1568,6 +1569,94 @@ def _observer_map_section(d: dict) -> str:
         "mean cycle) hold for the design-map law only where the table says so.\n"
     )
     s.append(source("observer_map"))
+    return "\n".join(s)
+
+
+def _observer_real_section(d: dict) -> str:
+    """The observer on real genset cycles beside B0 and B1, on the same cycles."""
+    s = ["## On real cycles: the genset recordings, against the mean cycle and the map\n"]
+    s.append(
+        f"`benchmarks/observer_real.py`: {d['train_records']} records train, "
+        f"{d['test_records']} test (per fuel and load the last repeat). The observer reads the "
+        "test record's wheel edges only; its Wiebe law comes from a map identified on the "
+        "training records' calibrated pressure (`fit.wiebe.record_map`, per folder over the "
+        "loads' intake pressure), read at the test record's mean crank speed and its load's "
+        "intake pressure; its crank model is a twin fitted by `jaxengine fit twin` on training "
+        "records only (inertia "
+        f"{num(d['inertia_kg_m2']['observer'], 4)} kg m², against the unfitted genset-196 "
+        f"preset's {num(d['inertia_kg_m2']['genset-196'], 4)} kg m²). **B0**: the mean "
+        "cycle of all training records; **B1**: that of the training records of the test's "
+        "state. Medians over the test cycles; skill: the correlation of predicted and measured "
+        "per-cycle deviations from the record's mean (targets 0.5; the baselines have 0).\n"
+    )
+    names = {
+        "observer": "observer, twin, offline",
+        "observer_online": "observer, twin, on line",
+        "observer_preset": "observer, preset, offline",
+        "observer_preset_online": "observer, preset, on line",
+        "B0": "B0 (mean cycle)",
+        "B1": "B1 (map)",
+    }
+    rows = []
+    for key, label in names.items():
+        if key not in d["overall"]:  # the preset rows: benchmarks/observer_real.py --preset
+            continue
+        x = d["overall"][key]
+        rows.append(
+            [label, num(x["r2"], 3), pct(x["pmax_error"]), pct(x["pmax_error_p95"])]
+            + [num(x["pmax_deg_error"], 1), pct(x["imep_error"]), num(x["mfb50_error_deg"], 1)]
+            + [num(x[f"skill_{k}"], 2) for k in ("pmax", "imep", "mfb50")]
+        )
+    s.append(
+        table(
+            [f"{d['test_cycles']} test cycles", "R²", "Pmax err", "Pmax err p95"]
+            + ["Ploc err (deg)", "IMEP err", "MFB50 err (deg)"]
+            + ["skill Pmax", "skill IMEP", "skill MFB50"],
+            rows,
+        )
+    )
+    b1 = d["overall"]["B1"]
+    verdicts = []
+    for key in ("observer", "observer_preset"):
+        if key not in d["overall"]:
+            continue
+        o = d["overall"][key]
+        wins = [w for w, k in (("Pmax", "pmax_error"), ("IMEP", "imep_error")) if o[k] < b1[k]]
+        verdicts.append(
+            f"{names[key]} beats B1 in {' and '.join(wins) if wins else 'neither'} error, R² "
+            f"{num(o['r2'], 3)} (B1 {num(b1['r2'], 3)}), skill {num(o['skill_pmax'], 2)} (Pmax) "
+            f"and {num(o['skill_imep'], 2)} (IMEP)"
+        )
+    s.append(
+        "Targets (issue: every estimator beats B1 in per-cycle Pmax and IMEP error, R² ≥ 0.97, "
+        f"skill ≥ 0.5 for Pmax and IMEP): {'; '.join(verdicts)}. Time: maps "
+        f"{num(d['map_build_s']['observer'], 0)} s, offline observer "
+        f"{num(d['observe_s']['observer'], 0)} s for the {d['test_records']} test records (one "
+        f"vmapped run, compilation included; load {num(d['load_average'], 1)} on "
+        f"{d['machine']}).\n"
+    )
+    s.append(
+        "The twin's compression ratio (10.2, at its bound in `observer_real_twin.toml`) is not "
+        "the 8.5 the import pegged the measured pressure with: its model compresses to a "
+        "higher pressure than the records show (the figure), an offset the per-cycle "
+        "refinement keeps, while the cycle-to-cycle pattern is followed (the skill). The "
+        "twin's inertia alone on the import's geometry is not scored here: choosing it needs a "
+        "validation on training records.\n"
+    )
+    s.append("Per test record (offline observer on the twin / B1):\n")
+    rows = [
+        [
+            st,
+            str(r["cycles"]),
+            f"{num(r['observer']['r2'], 3)} / {num(r['B1']['r2'], 3)}",
+            f"{pct(r['observer']['pmax_error'])} / {pct(r['B1']['pmax_error'])}",
+            f"{pct(r['observer']['imep_error'])} / {pct(r['B1']['imep_error'])}",
+        ]
+        for st, r in d["states"].items()
+    ]
+    s.append(table(["state", "cycles", "R²", "Pmax err", "IMEP err"], rows))
+    s.append(figure("observer_real.png", "The observer on a real test record beside B1"))
+    s.append(source("observer_real"))
     return "\n".join(s)
 
 

@@ -1,0 +1,270 @@
+"""The sliding-mode observer on real cycles, against the mean cycle (B0) and the map (B1), on the
+same cycles.
+
+    python benchmarks/observer_real.py [--engine twin.toml] [--preset]
+    # -> benchmarks/results/observer_real.json, observer_real.png
+
+The genset recordings of `tue-4gb10` are imported as `jaxengine import` does (engine geometry
+only). A state is a folder and load (e.g. E5 half); per state the last repeat is the test record
+and the others train (states with fewer than three imported repeats and motored records are left
+out, the test states of benchmarks/tdnn_real.py). The observer reads the test record's wheel
+edges only. Its combustion law comes from a map of Wiebe laws identified on the training
+records' calibrated pressure (`fit.wiebe.record_map.record_wiebe_map`, one map per folder over
+the loads' intake pressure), read at the test record's operating point: its own mean crank
+speed and the intake pressure that its load's training records imply
+(`record_intake_pressure`). Its crank model is a twin identified by `jaxengine fit twin` on
+training records only (two per state and the motored run-downs; written to
+benchmarks/results/observer_real_twin.toml, reused when present); `--preset` adds the unfitted
+`genset-196` preset for comparison. Nothing of a test record but its wheel edges enters the
+observer; its pressure is only scored.
+
+Scores are per cycle (`estimators.cycle_scores`): R^2 of the trace, peak pressure, its angle,
+IMEP and MFB50 (Rassweiler-Withrow of the calibrated measured pressure), and the cycle-resolved
+skill, beside B0 and B1 on the same cycles.
+"""
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from import_real import DATA, state_of  # noqa: E402
+from tdnn_real import _repeat  # noqa: E402
+
+import jaxengine as je  # noqa: E402
+from estimators.baselines import mean_cycle  # noqa: E402
+from estimators.cycle_scores import score_cycles  # noqa: E402
+from estimators.observer.records import observe_records, record_intake_pressure  # noqa: E402
+from fit.wiebe.record_map import record_wiebe_map  # noqa: E402
+from jaxengine.recording import engine_for_recording, import_recordings  # noqa: E402
+
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "benchmarks" / "results" / "observer_real.json"
+FIGURE = ROOT / "benchmarks" / "results" / "observer_real.png"
+TWIN = ROOT / "benchmarks" / "results" / "observer_real_twin.toml"
+GEOMETRY = dict(cylinders=1, bore_mm=67, stroke_mm=55, conrod_mm=84, compression_ratio=8.5)
+
+
+def split(done):
+    """{state: (train, test)} of fired records, states with at least three repeats."""
+    by_state = defaultdict(list)
+    for r in done:
+        if r.info["motored"] or not np.any(np.asarray(r.result.cycle_valid)):
+            continue
+        by_state[state_of(Path(r.info["file"]))].append(r)
+    out = {}
+    for state, rs in sorted(by_state.items()):
+        if len(rs) < 3 or state.endswith("motored"):
+            continue
+        rs = sorted(rs, key=lambda r: _repeat(r.info["file"]))
+        out[state] = (rs[:-1], [rs[-1]])
+    return out
+
+
+def fit_twin(states, done) -> float:
+    """`jaxengine import` + `jaxengine fit twin` on training records (the first two repeats of
+    each state and the motored run-downs) into TWIN; the wall time (s)."""
+    files = [r.info["file"] for train, _ in states.values() for r in train[:2]]
+    files += [r.info["file"] for r in done if r.info["motored"]]
+    exe = str(Path(sys.executable).parent / "jaxengine")
+    flags = ["--cylinders", "1", "--bore-mm", "67", "--stroke-mm", "55", "--conrod-mm", "84"]
+    flags += ["--compression-ratio", "8.5"]
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = os.path.join(tmp, "train.h5")
+        subprocess.run([exe, "import", *files, "--out", rec, "--skip-broken", *flags], check=True)
+        out = os.path.join(tmp, "twin.toml")
+        cmd = [exe, "fit", "twin", "--data", rec, "--engine", "genset-196", "--out", out]
+        subprocess.run(cmd, check=True)
+        TWIN.write_text(Path(out).read_text())
+    return time.perf_counter() - t0
+
+
+def laws(spec, states):
+    """Per state: the map's law at the test record's point and the intake pressure (bar); the
+    maps' build time (s). One map per folder, over its loads' intake pressure."""
+    by_folder = defaultdict(list)
+    for state in states:
+        by_folder[state.rsplit(" ", 1)[0]].append(state)
+    out, t0 = {}, time.perf_counter()
+    for folder, names in by_folder.items():
+        pin = {s: record_intake_pressure([r.result for r in states[s][0]], spec) for s in names}
+        names = sorted(names, key=lambda s: pin[s])
+        grid = np.array([pin[s] for s in names])
+        grid += 1e-6 * np.arange(grid.size)  # strictly increasing
+        speed = np.mean(
+            [float(np.nanmean(r.result.mean_speed_rpm)) for s in names for r in states[s][0]]
+        )
+        groups = [[r.result for r in states[s][0]] for s in names]
+        law_map = record_wiebe_map(spec, groups, [speed], grid, chunk=64)
+        for s, p in zip(names, grid):
+            test = states[s][1][0].result
+            out[s] = (law_map.at(float(np.nanmean(test.mean_speed_rpm)), p), float(p))
+    return out, time.perf_counter() - t0
+
+
+def _valid(r) -> np.ndarray:
+    p = np.asarray(r.result.pressure)[:, 0]
+    return p[np.asarray(r.result.cycle_valid) & np.all(np.isfinite(p), axis=1)]
+
+
+def observe(spec, states, law):
+    """{variant: {state: pressure [C, S]}} of the observer on the test records, and the walls."""
+    names = list(states)
+    tests = [states[s][1][0].result for s in names]
+    stack = lambda f: np.stack([np.asarray(getattr(law[s][0], f)) for s in names])
+    wiebe = je.Wiebe(
+        start_deg=stack("start_deg"),
+        duration_deg=stack("duration_deg"),
+        m=stack("m"),
+        energy_j=stack("energy_j"),
+    )
+    pin = np.array([law[s][1] for s in names])
+    out, walls = {}, {}
+    for name, offline in (("offline", True), ("online", False)):
+        t0 = time.perf_counter()
+        p = observe_records(spec, tests, wiebe=wiebe, intake_pressure_bar=pin, offline=offline)
+        walls[name] = time.perf_counter() - t0
+        out[name] = dict(zip(names, p))
+    return out, walls
+
+
+def main(engine: str | None, preset: bool) -> None:
+    if not DATA.is_dir():
+        raise SystemExit(f"the genset recordings are not at {DATA}")
+    done, _ = import_recordings(sorted(DATA.rglob("*.gz")), engine_for_recording(**GEOMETRY))
+    states = split(done)
+    twin_s = None
+    if engine is None and not TWIN.exists():
+        twin_s = fit_twin(states, done)
+    twin = je.load_spec(engine or str(TWIN))
+    specs = {"observer": twin}
+    if preset:
+        specs["observer_preset"] = je.presets.get("genset-196")
+    grid = np.asarray(done[0].result.crank_angle_deg)
+    vol = np.asarray(done[0].result.volume)[0]
+    train = [r for tr, _ in states.values() for r in tr]
+    train_cycles = [_valid(r) for r in train]
+    preds, walls, map_s = {}, {}, {}
+    for name, spec in specs.items():
+        law, map_s[name] = laws(spec, states)
+        p, w = observe(spec, states, law)
+        preds[name], walls[name] = p["offline"], w["offline"]
+        preds[f"{name}_online"], walls[f"{name}_online"] = p["online"], w["online"]
+    rows, pooled = {}, defaultdict(list)
+    for state, (tr, test) in states.items():
+        r = test[0]
+        p_true = np.asarray(r.result.pressure)[:, 0]
+        keep = np.asarray(r.result.cycle_valid) & np.all(np.isfinite(p_true), axis=1)
+        for p in preds.values():
+            keep = keep & np.all(np.isfinite(p[state]), axis=1)
+        if not keep.any():
+            continue
+        t = p_true[keep]
+        b1 = mean_cycle([_valid(x) for x in tr])
+        base = {"B0": mean_cycle(train_cycles), "B1": b1}
+        rows[state] = {
+            "test_file": str(Path(r.info["file"]).relative_to(DATA)),
+            "train_records": len(tr),
+            "cycles": int(keep.sum()),
+            **{n: score_cycles(t, p[state][keep], grid, vol).to_dict() for n, p in preds.items()},
+            **{
+                n: score_cycles(t, np.broadcast_to(b, t.shape), grid, vol).to_dict()
+                for n, b in base.items()
+            },
+        }
+        pooled["true"].append(t)
+        for n, p in preds.items():
+            pooled[n].append(p[state][keep])
+        for n, b in base.items():
+            pooled[n].append(np.broadcast_to(b, t.shape))
+        pooled["record"] += [state] * len(t)
+    true = np.concatenate(pooled["true"])
+    rec = np.array(pooled["record"])
+    overall = {
+        n: score_cycles(true, np.concatenate(pooled[n]), grid, vol, rec).to_dict()
+        for n in (*preds, "B0", "B1")
+    }
+    res = {
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+        "load_average": os.getloadavg()[0],
+        "crank_model": {
+            "observer": f"twin ({os.path.relpath(engine or TWIN, ROOT)}), fitted on training "
+            "records only",
+            **({"observer_preset": "genset-196 preset, no fit"} if preset else {}),
+        },
+        "twin_fit_s": twin_s,
+        "inertia_kg_m2": {
+            n: float(np.sum(np.asarray(s.crank.inertia)) + float(s.dynamometer.inertia))
+            for n, s in {**specs, "genset-196": je.presets.get("genset-196")}.items()
+        },
+        "law": "fit.wiebe.record_map per folder over the loads' intake pressure, training records",
+        "map_build_s": map_s,
+        "observe_s": walls,
+        "train_records": len(train),
+        "test_records": len(rows),
+        "test_cycles": int(true.shape[0]),
+        "overall": overall,
+        "states": rows,
+    }
+    OUT.write_text(json.dumps(res, indent=2))
+    print(json.dumps({k: v for k, v in res.items() if k != "states"}, indent=1))
+    _figure(states, preds["observer"], grid)
+
+
+def _figure(states, predicted, grid) -> None:
+    """Measured, observer and B1 mean cycles of one test record; per-cycle peak pressure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    state = "E5 full" if "E5 full" in states else next(iter(states))
+    train, (r,) = states[state]
+    t = np.asarray(r.result.pressure)[:, 0]
+    p = predicted[state]
+    ok = np.asarray(r.result.cycle_valid) & np.isfinite(p).all(1) & np.isfinite(t).all(1)
+    b1 = mean_cycle([_valid(x) for x in train])
+    near = (grid >= -60) & (grid <= 100)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    ax = axes[0]
+    ax.plot(grid[near], t[ok].mean(0)[near] / 1e5, "k-", lw=1.6, label="measured, mean cycle")
+    ax.plot(grid[near], p[ok].mean(0)[near] / 1e5, "C0--", lw=1.4, label="observer, mean cycle")
+    ax.plot(grid[near], b1[near] / 1e5, "C3:", lw=1.6, label="B1: training records' mean")
+    ax.set(
+        title=f"{state} (test record {Path(r.info['file']).name}): mean over {int(ok.sum())} "
+        "cycles",
+        xlabel="crank angle (deg after firing TDC)",
+        ylabel="pressure (bar)",
+    )
+    ax.title.set_fontsize(9)
+    ax.legend(fontsize=8)
+    ax = axes[1]
+    k = np.flatnonzero(ok)
+    ax.plot(k, t[ok].max(1) / 1e5, "ko-", label="measured")
+    ax.plot(k, p[ok].max(1) / 1e5, "C0s--", label="observer")
+    ax.axhline(b1.max() / 1e5, color="C3", ls=":", label="B1")
+    ax.set(title="peak pressure per cycle", xlabel="cycle of the test record", ylabel="bar")
+    ax.title.set_fontsize(9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(FIGURE, dpi=110)
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--engine", help="the observer's crank model (TOML); default: fit a twin")
+    ap.add_argument("--preset", action="store_true", help="also the unfitted genset-196 preset")
+    a = ap.parse_args()
+    main(a.engine, a.preset)
