@@ -5,7 +5,13 @@
     jaxengine import bench/*.txt.gz --out rec.h5 --cylinders 1 --bore-mm 67 --stroke-mm 55 \
         --conrod-mm 84 --compression-ratio 8.5
     jaxengine import run.csv --columns time,wheel,pressure --wheel 60-2 --engine dmb-i4 --out rec.h5
+    jaxengine import motored.txt fired.txt --columns angle,pressure* --speed-rpm 1800 \
+        --cylinders 1 --bore-mm 86 --stroke-mm 75 --conrod-mm 118 --compression-ratio 21.2 \
+        --out rec.h5
     ```
+
+Angle-domain files (pressure per crank-angle step, a column with role `angle`, or a first column
+that repeats a ramp) go through `jaxengine.recording.angle_batch`.
 """
 
 from pathlib import Path
@@ -99,7 +105,9 @@ def import_files(
     dataset of calibrated cycles: edges, decoding, 4-stroke phase, TDC, transducer gain and offset.
 
     Prints one line per file (cycles, mean rpm, TDC angle, gain, quality) and one `error:` line
-    per broken file, naming the file and the channel.
+    per broken file, naming the file and the channel. Angle-domain files (`--columns
+    angle,pressure`: pressure per crank-angle step, e.g. IndiCom or KiBox exports) are read as
+    cycles on their angle; TDC is found on it (or `--angle-zero-deg`), the speed is `--speed-rpm`.
 
     Example: `jaxengine import bench/*.txt.gz --out rec.h5 --cylinders 1 --bore-mm 67
     --stroke-mm 55 --conrod-mm 84 --compression-ratio 8.5`
