@@ -1096,53 +1096,98 @@ def _import_section(d: dict) -> str:
         f"({d['engine']}). Target: every recording that is not broken imports, each broken "
         "one gives one error line, all in under 10 s.\n"
     )
+    cached = d.get("wall_s_cache_warm_process")
+    warm = d.get("wall_s_warm_in_process")
+    load = d.get("load_1min")
     s.append(
         table(
-            ["files", "imported", "errors", "wall time (s, with compilation)", "machine"],
+            [
+                "files",
+                "imported",
+                "errors",
+                "cold (s, all compilation)",
+                "XLA cache warm (s)",
+                "again in the process (s)",
+                "machine",
+            ],
             [
                 [
                     d["files"],
                     d["imported"],
                     d["errors"],
                     num(d["wall_s"], 1) + f" ({met(d['wall_s'] < 10.0)})",
-                    d["machine"],
+                    "–" if cached is None else num(cached, 1) + f" ({met(cached < 10.0)})",
+                    "–" if warm is None else num(warm, 1),
+                    d["machine"] + ("" if load is None else f", load {load:.1f}"),
                 ]
             ],
         )
     )
+    s.append(
+        "Cold: a new process with an empty persistent XLA cache; XLA cache warm: a process whose "
+        "compiled programs load from that cache, as a second `jaxengine import` does; again: a "
+        "second import in the same process. Times on a shared machine scale with its load.\n"
+    )
     s.append("Why the others do not import (one line each, grouped; numbers as `#`):\n")
     s.append(table(["reason", "files"], [[f"`{k}...`", n] for k, n in d["error_kinds"].items()]))
+    if "error_lines_same_without_sharing" in d:
+        same = "the same" if d["error_lines_same_without_sharing"] else "**not** the same"
+        s.append(f"The error lines are {same} with and without the shared calibration.\n")
     methods = ", ".join(f"{k}: {n}" for k, n in d["tdc_methods"].items())
     s.append(
         f"How TDC was found ({methods}; *given*: the motored records' TDC shared with the fired "
-        "records of the same mounting). Between repeats of one state (target: TDC within "
-        "0.3 deg, IMEP COV below 3 %; a shared TDC has no spread of its own):\n"
+        "records of the same mounting; *pooled*: one TDC for a folder's fired records that found "
+        "their own, their median moved to where every record's compression peak allows). "
+        "Between repeats of one state (target: TDC within 0.3 deg, IMEP COV below 3 %), each "
+        "file's own TDC and gain (`--shared-calibration none`) against the TDC and gain shared "
+        "by a folder's files (`per-folder`, the default). A shared value has no spread of its "
+        "own: the own spread is the reproducibility of the files' estimates, the shared TDC's "
+        "uncertainty (±) what is not known of it:\n"
     )
-    rows = [
-        [
-            state,
-            st["repeats"],
-            num(st["tdc_wheel_deg_mean"], 1),
-            num(st["tdc_wheel_deg_std_between_repeats"], 2),
-            num(st["imep_bar_mean"], 2),
-            pct(st["imep_cov_between_repeats"]),
-            pct(st["gain_cov_between_repeats"]),
-        ]
-        for state, st in d["states"].items()
-    ]
+    own = d.get("states_own_calibration", {})
+    rows = []
+    for state, st in d["states"].items():
+        o = own.get(state, {})
+        rows.append(
+            [
+                state,
+                st["repeats"],
+                num(st["tdc_wheel_deg_mean"], 1),
+                num(o.get("tdc_wheel_deg_std_between_repeats"), 2)
+                + " → "
+                + num(st["tdc_wheel_deg_std_between_repeats"], 2),
+                num(st.get("tdc_std_deg_mean"), 2),
+                num(o.get("imep_bar_mean"), 2) + " → " + num(st["imep_bar_mean"], 2),
+                pct(o.get("imep_cov_between_repeats"))
+                + " → "
+                + pct(st["imep_cov_between_repeats"])
+                + f" ({met(st['imep_cov_between_repeats'] < 0.03)})",
+                pct(o.get("gain_cov_between_repeats"))
+                + " → "
+                + pct(st["gain_cov_between_repeats"]),
+            ]
+        )
     s.append(
         table(
             [
                 "state",
                 "repeats",
                 "TDC (wheel deg)",
-                "TDC std (deg)",
-                "IMEP (bar)",
-                "IMEP COV",
-                "gain COV",
+                "TDC std own → shared (deg)",
+                "shared TDC ± (deg)",
+                "IMEP own → shared (bar)",
+                "IMEP COV own → shared",
+                "gain COV own → shared",
             ],
             rows,
         )
+    )
+    s.append(
+        "A motored record is a state of its own (the E15 half-load coast-downs were counted "
+        "with the fired repeat before: 237 % COV). The shared gain takes out the gain's scatter "
+        "between repeats; what is left is the engine's and the pegging's. It also moves IMEP "
+        "between loads: each file's own exhaust reference read a higher gain at full load than "
+        "at no load (E5: 13.2 against 10.9 bar/V), one transducer cannot have both.\n"
     )
     s.append(source("import_real"))
     return "\n".join(s)
