@@ -7,9 +7,11 @@ by ridge least squares towards it,
 
     min_w |u - Z w - b|^2 + lam tr(G)/K |w - w0|^2,
 
-in the pretrained model's normalisation; lam is chosen on the validation records from
-`ridge` (large: the twin's model; small: the real records' own least squares). `steps` Adam
-steps of `fit.train` on the real windows follow, kept only when they raise the validation R2.
+which is ridge least squares (`least_squares_tdnn`) of the pretrained model's residual, the
+correction added to w0; lam is chosen on the validation records from `ridge` (large: the
+twin's model; small: the real records' own least squares), and the pretrained model comes
+back unchanged when no lam beats it there. `steps` Adam steps of `fit.train` on the real
+windows follow, kept only when they raise the validation R2.
 """
 
 from __future__ import annotations
@@ -21,30 +23,81 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-import scipy.linalg
 
 from estimators import TDNN
-from estimators.tdnn.config import FEATURES
 from fit.tdnn.least_squares import (
     TDNNFit,
-    _linear_predict,
-    _normal_equations,
-    _score,
     check_records,
     evaluate_r2,
+    least_squares_tdnn,
     tdnn_loss,
     windows,
 )
 from fit.training.loop import train
 
 
-def _prior(model: TDNN):
+def _linear(model: TDNN):
+    """(W [K], B): the model as y = ym + ys (B + W * (x - xm) / xs) at small pre-activations."""
     if model.activation not in ("tanh", "identity"):
         raise ValueError(
             f"fine_tune_tdnn: a {model.activation} network has no linear prior; pretrain a "
             "tanh or identity TDNN."
         )
-    return np.asarray(model.out_weight, np.float64) @ np.asarray(model.weight, np.float64)
+    o = np.asarray(model.out_weight, np.float64)
+    w = o @ np.asarray(model.weight, np.float64)
+    return w, float(o @ np.asarray(model.bias, np.float64) + float(model.out_bias))
+
+
+def _residual(model: TDNN, records):
+    """(x, y - the model's prediction) records; the first K - 1 - lead samples, which no window
+    fits, hold the residual's mean."""
+    out = []
+    for x, y in records:
+        r = np.asarray(y, np.float64)[model.offset :][: len(x) - model.n_delays + 1]
+        r = r - np.asarray(model(jnp.asarray(x)), np.float64)
+        full = np.full(len(x), float(np.mean(r)))
+        full[model.offset : model.offset + r.size] = r
+        out.append((np.asarray(x, np.float64), full))
+    return out
+
+
+def _norm(model):
+    return (
+        float(model.x_norm.mean),
+        float(model.x_norm.std),
+        float(model.y_norm.mean),
+        float(model.y_norm.std),
+    )
+
+
+def _combined(model: TDNN, corr: TDNN, records, linear_range: float) -> TDNN:
+    """One network equal to `model` + `corr` (both linear), in `model`'s normalisation."""
+    xm1, xs1, ym1, ys1 = _norm(model)
+    xm2, xs2, ym2, ys2 = _norm(corr)
+    w1, b1 = _linear(model)
+    w2, b2 = _linear(corr)
+    w = w1 + w2 * (ys2 / ys1) * (xs1 / xs2)
+    b = b1 + (ym2 + ys2 * (b2 + np.sum(w2) * (xm1 - xm2) / xs2)) / ys1
+    a = [
+        (np.asarray(model(jnp.asarray(x))) + np.asarray(corr(jnp.asarray(x))) - ym1) / ys1 - b
+        for x, _ in records
+    ]
+    s = (
+        1.0
+        if model.activation == "identity"
+        else linear_range / (float(np.std(np.concatenate(a))) or 1.0)
+    )
+    dtype = model.weight.dtype
+    return eqx.tree_at(
+        lambda m: (m.weight, m.bias, m.out_weight, m.out_bias),
+        model,
+        (
+            model.weight.at[0].set(jnp.asarray(w * s, dtype)),
+            jnp.zeros_like(model.bias),
+            jnp.zeros_like(model.out_weight).at[0].set(1.0 / s),
+            jnp.asarray(b, dtype),
+        ),
+    )
 
 
 def fine_tune_tdnn(
@@ -82,47 +135,21 @@ def fine_tune_tdnn(
     k, lead = model.n_delays, model.lead
     check_records(records, k, "records")
     check_records(val_records, k, "val_records")
-    feature = FEATURES[model.feature]
-    prep = lambda rs: [(np.asarray(feature(np.asarray(x, np.float64))), y) for x, y in rs]
-    recs, val = prep(records), prep(val_records)
-    xn = (float(model.x_norm.mean), float(model.x_norm.std))
-    yn = (float(model.y_norm.mean), float(model.y_norm.std))
-    w0 = _prior(model)
+    _linear(model)  # a network with a linear prior
     score0 = evaluate_r2(model, val_records)
-    g, c, mu, ubar = _normal_equations(recs, k, lead, xn, yn)
-    scale = np.trace(g) / k
-    best = None
-    for lam in ridge:
-        reg = g + lam * scale * np.eye(k)
-        try:
-            w = scipy.linalg.cho_solve(
-                scipy.linalg.cho_factor(reg, check_finite=False), c + lam * scale * w0
-            )
-        except np.linalg.LinAlgError:
-            continue
-        b = float(ubar - mu @ w)
-        score = _score(_linear_predict(w, b, val, k, lead, xn, yn))
-        if best is None or score > best[0]:
-            best = (score, lam, w, b)
-    if best is None or best[0] <= score0:
+    corr, lam, _ = least_squares_tdnn(
+        _residual(model, records),
+        model.config,
+        val_records=_residual(model, val_records),
+        ridge=ridge,
+        activation="identity",
+        cycle_alpha=1.0,
+    )
+    tuned = _combined(model, corr, records, linear_range)
+    score_ls = evaluate_r2(tuned, val_records)
+    kept = "least_squares"
+    if not score_ls > score0:
         tuned, lam, score_ls, kept = model, float("inf"), score0, "pretrained"
-    else:
-        score_ls, lam, w, b = best
-        a = np.concatenate([p for p, _ in _linear_predict(w, b, recs, k, lead, xn, yn)])
-        s = 1.0 if model.activation == "identity" else linear_range / (float(np.std(a)) or 1.0)
-        dtype = model.weight.dtype
-        out_w = (0.01 * model.out_weight).at[0].set(1.0 / s)
-        tuned = eqx.tree_at(
-            lambda m: (m.weight, m.bias, m.out_weight, m.out_bias),
-            model,
-            (
-                model.weight.at[0].set(jnp.asarray(w * s, dtype)),
-                jnp.zeros_like(model.bias),
-                out_w,
-                jnp.asarray(b, dtype),
-            ),
-        )
-        kept = "least_squares"
     if steps <= 0:
         return tuned, TDNNFit(lam, score_ls, score_ls, None, kept)
     data = windows(records, k, lead, window)
