@@ -208,11 +208,17 @@ def _calibrated(raw, dec, phase, tdc, u, grid, vol, cr, pressure):
             "transducer calibration failed: " + analysis.CALIBRATION_REASONS[int(tc.reason)],
             channel=pressure,
         )
-    # in numpy: the same gain (u - offset) as `tc.pressure_pa`, without compiling it for every
-    # record length
-    values = np.asarray(cyc.values, np.float64)
-    p = float(tc.gain_pa_per_v) * (values - np.asarray(tc.offset_v, np.float64)[:, None])
-    return cyc, tc, p
+    return cyc, tc, _pressure(tc, cyc.values)
+
+
+def _pressure(tc, values) -> np.ndarray:
+    """`tc.pressure_pa(values)` in numpy, the same numbers in the same dtype, without compiling
+    it for every record length."""
+    gain = np.asarray(tc.gain_pa_per_v)
+    values = np.asarray(values)
+    dtype = np.result_type(gain.dtype, values.dtype, np.asarray(tc.offset_v).dtype)
+    offset = np.asarray(tc.offset_v, dtype)[:, None]
+    return (gain.astype(dtype) * (values.astype(dtype) - offset)).astype(dtype)
 
 
 def _tdc_estimate(p, vol, grid, search):
@@ -263,7 +269,7 @@ def looks_motored(raw: RawRecording, dec, phase, pressure: str, spec: EngineSpec
     )
     if not bool(tc.ok):
         return False
-    p = float(tc.gain_pa_per_v) * (np.asarray(cyc.values) - np.asarray(tc.offset_v)[:, None])
+    p = _pressure(tc, cyc.values)
     d = np.arange(80.0, 121.0, 5.0)
     after = p[:, np.searchsorted(grid, d)]
     before = p[:, np.searchsorted(grid, -d)]
