@@ -135,3 +135,18 @@ def test_genset_error_lines_do_not_depend_on_the_sharing():
     own_done, own_errors = import_recordings(files, SPEC, ImportOptions(shared_calibration="none"))
     assert [e.message for e in errors] == [e.message for e in own_errors]
     assert len(errors) == 8 and len(done) == len(own_done) == len(files) - 8
+
+
+def test_cli_refuses_an_unknown_sharing_in_one_line(tmp_path):
+    from typer.testing import CliRunner
+
+    from jaxengine.cli import app
+
+    out = tmp_path / "rec.h5"
+    run = CliRunner().invoke(
+        app,
+        ["import", str(tmp_path / "run.txt"), "--out", str(out), "--cylinders", "1"]
+        + ["--shared-calibration", "per-file"],
+    )
+    assert run.exit_code != 0 and not out.exists()
+    assert "--shared-calibration 'per-file': use one of per-folder, all, none" in run.output
