@@ -27,6 +27,8 @@ import numpy as np
 import estimators as es
 import fit
 import jaxengine as je
+from estimators.mfb50.data import BENCH_TRANSDUCER
+from estimators.mfb50.lolimot import MAHALANOBIS_MARGIN
 
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -204,6 +206,39 @@ def ridge_reference(xtr, ytr, xte, lo, hi, alpha=1e-5):
     return feat(xte) @ w
 
 
+def map_features(d, idx):
+    """Quadratic features of what an engine map is indexed by: speed, intake pressure, spark
+    advance and the VIS flag of each operating point."""
+    z = np.c_[
+        d["speed_rpm"][idx] / 1000.0,
+        d["intake_pressure_bar"][idx],
+        d["spark_advance_deg"][idx] / 10.0,
+    ]
+    quad = [z[:, i] * z[:, j] for i in range(3) for j in range(i, 3)]
+    return np.c_[np.ones(len(idx)), z, d["vis"][idx], np.stack(quad, axis=1)]
+
+
+def map_reference(d, label, train_idx, test_idx, valid):
+    """B1 for MFB50: a quadratic map of the training points' per-cycle labels over speed, load,
+    spark and VIS, read at each test point (one value for all its cycles): what a calibration
+    engineer's map gives without any sensor. Returns [n_test, n_cycles, n_cyl]."""
+    n_cyc, n_cyl = label.shape[1:]
+    a = np.repeat(map_features(d, train_idx), n_cyc * n_cyl, axis=0)
+    y = label[train_idx].reshape(-1)
+    ok = valid[train_idx].reshape(-1) & np.isfinite(y)
+    w, *_ = np.linalg.lstsq(a[ok], y[ok], rcond=None)
+    per_point = map_features(d, test_idx) @ w
+    return np.broadcast_to(per_point[:, None, None], (len(test_idx), n_cyc, n_cyl)).copy()
+
+
+def skill(pred, label):
+    """Cycle-resolved skill of MFB50: the correlation of the predicted and labelled per-cycle
+    deviations from each test point's mean (0 for a map, which knows only the point)."""
+    flat_p, flat_l = (np.moveaxis(a, 1, -1).reshape(-1, a.shape[1]) for a in (pred, label))
+    record = np.repeat(np.arange(flat_p.shape[0]), flat_p.shape[1])
+    return es.cycle_skill(flat_l.ravel(), flat_p.ravel(), record)
+
+
 def predict(model, x, keep):
     y = np.full(x.shape[:-1], np.nan)
     far = np.zeros(x.shape[:-1], bool)
@@ -215,7 +250,7 @@ def predict(model, x, keep):
 TRAIN_AVERAGES = (1, 4)  # n-cycle averages of the training samples (fit.cycle_averaged)
 
 
-def run_case(name, x, x_paper, label, truth, misfire, train_idx, test_idx, val_idx, cyl):
+def run_case(name, x, x_paper, label, truth, misfire, train_idx, test_idx, val_idx, cyl, d):
     """Table 2, the M=5 model with fine-tuning, and the per-cycle errors of the test set.
     `x`: the inputs used (torque per bar); `x_paper`: the paper's raw N m (reference row)."""
     x, x_paper, label, truth, misfire = (a[:, :, cyl] for a in (x, x_paper, label, truth, misfire))
@@ -295,6 +330,8 @@ def run_case(name, x, x_paper, label, truth, misfire, train_idx, test_idx, val_i
         *samples(x_paper, train_idx, 1), n_models=5, sigma=s_p, input_range=(lo_p, hi_p)
     )
     pred_p1, _ = predict(m_paper1, x_paper[test_idx], feat_ok[test_idx])
+    b1 = map_reference(d, label, train_idx, test_idx, train_ok)
+    b1[~feat_ok[test_idx]] = np.nan  # the same cycles as the model is scored on
     lin = np.full(pred5.shape, np.nan)
     keep = feat_ok[test_idx]
     lin[keep] = ridge_reference(xall, yall, x[test_idx][keep], lo, hi)
@@ -326,6 +363,12 @@ def run_case(name, x, x_paper, label, truth, misfire, train_idx, test_idx, val_i
                 "per_cycle_training (the paper's set-up)": score(pred_p1, label[test_idx]),
             },
             "linear_reference": score(lin, label[test_idx]),
+            "map_baseline_B1": score(b1, label[test_idx]),
+            "cycle_skill_mfb50": {
+                "m5_constructed": skill(pred5, label[test_idx]),
+                "m5_fine_tuned": skill(pred_t, label[test_idx]),
+                "map_baseline_B1": skill(b1, label[test_idx]),
+            },
             "fine_tune": trep.summary(),
             "fine_tune_anchor": FT_ANCHOR,
             "out_of_region_share_test": float(np.mean(np.asarray(far5))),
@@ -337,7 +380,7 @@ def run_case(name, x, x_paper, label, truth, misfire, train_idx, test_idx, val_i
                 "mahalanobis": float(
                     np.mean(
                         np.asarray(model5.mahalanobis2(xt))
-                        > es._lolimot.MAHALANOBIS_MARGIN * float(model5.train_d2_max)
+                        > MAHALANOBIS_MARGIN * float(model5.train_d2_max)
                     )
                 ),
                 "plain_15d_validity_floor_replaced": float(np.mean(plain)),
@@ -407,6 +450,7 @@ def main():
                 test_idx,
                 val_idx,
                 cyl,
+                d,
             )
             results[name] = r
             figs[name] = fig
@@ -418,7 +462,9 @@ def main():
                 f"within {c5['within_point_sd_deg']:.3f}), raw {c5['sigma_raw_deg']:.3f}; "
                 f"fine-tuned {r['m5_fine_tuned']['sigma_ma14_deg']:.3f}; paper inputs "
                 f"{r['paper_inputs_m5']['score']['sigma_ma14_deg']:.3f}; linear "
-                f"{r['linear_reference']['sigma_ma14_deg']:.3f}; out of region "
+                f"{r['linear_reference']['sigma_ma14_deg']:.3f}; map (B1) "
+                f"{r['map_baseline_B1']['sigma_ma14_deg']:.3f}; skill "
+                f"{r['cycle_skill_mfb50']['m5_constructed']:.2f}; out of region "
                 f"{r['out_of_region_share_test']:.3f}",
                 flush=True,
             )
@@ -438,7 +484,7 @@ def main():
             "vis": "alternating 0/1",
             "misfire_rate": 0.005,
             "labels": "R&W of je.sensors.PressureTransducer pressure "
-            f"{es._mfb50_data.BENCH_TRANSDUCER}, polytropic pegging n=1.32",
+            f"{BENCH_TRANSDUCER}, polytropic pegging n=1.32",
             "encoder": "1 deg lines on the free end (mass 0), 80 MHz counter",
             "wheel": f"60-2 on the flywheel (mass 5), {WHEEL_TIMER_HZ / 1e6:g} MHz ECU timer",
             "synthetic_torque_cutoff_order": CUTOFF_ORDER,
@@ -475,6 +521,9 @@ def main():
                 ]
                 for k in results
             },
+            "beside: the map baseline B1, sigma MA14 (deg)": {
+                k: results[k]["map_baseline_B1"]["sigma_ma14_deg"] for k in results
+            },
             "total_wall_s<900": round(total, 1),
         },
         "wall_s": {
@@ -486,6 +535,7 @@ def main():
             "lolimot_table_and_tuning": round(t_fit, 1),
         },
         "versions": {"jax": jax.__version__, "device": str(jax.devices()[0])},
+        "load_average_at_end": os.getloadavg(),
     }
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
     stem = "lolimot_protocol_quick" if args.quick else "lolimot_protocol"

@@ -271,10 +271,13 @@ def headlines() -> list[Headline]:
             "tdnn",
         )
     )
-    lp = load("lolimot_protocol")["results"]["encoder_flexible"]["m5_constructed"]
+    lr = load("lolimot_protocol")["results"]["encoder_flexible"]
+    lp = lr["m5_constructed"]
     h.append(
         Headline(
-            "LOLIMOT MFB50 σ (MA14), encoder, flexible crank (deg)",
+            "LOLIMOT MFB50 σ (MA14), encoder, flexible crank (deg; B1, a spark map: "
+            f"{num(lr['map_baseline_B1']['sigma_ma14_deg'], 2)}; cycle skill "
+            f"{num(lr['cycle_skill_mfb50']['m5_constructed'], 2)})",
             num(lp["sigma_ma14_deg"], 2),
             "≤ 0.30",
             lp["sigma_ma14_deg"] <= 0.30,
@@ -2162,6 +2165,8 @@ def _lolimot_cells(r: dict) -> list[str]:
         num(r["m5_fine_tuned"]["sigma_ma14_deg"], 2),
         num(r["paper_inputs_m5"]["score"]["sigma_ma14_deg"], 2),
         num(r["linear_reference"]["sigma_ma14_deg"], 2),
+        num(r["map_baseline_B1"]["sigma_ma14_deg"], 2),
+        num(r["cycle_skill_mfb50"]["m5_constructed"], 2),
         num(r["label_vs_truth"]["sigma_ma14_deg"], 2),
         pct(r["out_of_region_share_test"], 1),
     ]
@@ -2185,7 +2190,11 @@ def page_lolimot() -> str:
         f"VIS {p['vis']}, misfire rate {p['misfire_rate']:g}; {p['n_train_ops']} points train, "
         f"{p['n_test_ops']} test. Labels: {p['labels']}. Encoder: {p['encoder']}; wheel: {p['wheel']}. "
         f"Synthetic-torque cut-off order {p['synthetic_torque_cutoff_order']:g} ({p['cutoff_choice']}). "
-        f"Score: {p['score']}.\n"
+        f"Score: {p['score']}. Beside the models: B1, a map of MFB50 over speed, load, spark "
+        "and VIS (quadratic, least squares on the training points' labels, one value per test "
+        "point: what an engine calibration gives without a sensor), and the cycle skill, the "
+        "correlation of the predicted and labelled per-cycle deviations from each test point's "
+        "mean (0 for the map).\n"
     )
     s.append(
         table(
@@ -2198,6 +2207,8 @@ def page_lolimot() -> str:
                 "fine-tuned σ",
                 "paper inputs σ",
                 "linear model σ",
+                "map (B1) σ",
+                "cycle skill",
                 "label vs Wiebe truth σ",
                 "out of region (test)",
             ],
@@ -2257,7 +2268,12 @@ def page_lolimot() -> str:
     )
     w = d["wall_s"]
     s.append(table(["stage", "s"], [[k.replace("_", " "), num(v, 1)] for k, v in w.items()]))
-    s.append(f"Target < 900 s in all: {met(w['total'] < 900)}.\n")
+    load_note = (
+        f" (load average {num(d['load_average_at_end'][0], 1)} at the end)"
+        if "load_average_at_end" in d
+        else ""
+    )
+    s.append(f"Target < 900 s in all: {met(w['total'] < 900)}{load_note}.\n")
     s.append(source("lolimot_protocol"))
     s.append(figure("lolimot_protocol.png", "Predicted against labelled MFB50 (Fig. 11 analogue)"))
 
