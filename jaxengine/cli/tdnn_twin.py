@@ -94,11 +94,19 @@ def twin_data(twin: Path, data, *, n_records, n_cycles, speed_rpm, seed, rate_hz
     imported = _imported(data)
     check_twin_engine(twin, spec, imported)
     entries = [e for _, es, _ in imported.values() for e in es]
-    by_name = {str(e.name): float(np.nanmean(np.asarray(e.result.mean_speed_rpm))) for e in entries}
+    by_name = {}  # a record's file, name and file name: its mean speed (rev/min)
+    for ds, es, _ in imported.values():
+        infos = (ds.meta or {}).get("records") or [{}] * len(es)
+        for info, e in zip(infos, es):
+            rpm = float(np.nanmean(np.asarray(e.result.mean_speed_rpm)))
+            for key in (info.get("file"), info.get("name")):
+                if key:
+                    by_name.setdefault(str(key), rpm)
+                    by_name.setdefault(Path(str(key)).name, rpm)
     for i, nm in enumerate(names):
         if not np.isfinite(speeds[i]):
-            hit = [v for k, v in by_name.items() if k == nm or nm.endswith(k) or k.endswith(nm)]
-            speeds[i] = hit[0] if hit else np.nan if speed_rpm is None else speed_rpm
+            hit = by_name.get(nm, by_name.get(Path(nm).name))
+            speeds[i] = hit if hit is not None else np.nan if speed_rpm is None else speed_rpm
     if not np.all(np.isfinite(speeds)):
         missing = names[int(np.argmin(np.isfinite(speeds)))]
         raise ValueError(

@@ -99,3 +99,15 @@ def test_a_twin_of_another_engine_is_refused(tmp_path, imported):
     r = _train("--twin", twin, "--data", imported, "--out", tmp_path / "c.eqx", *TINY)
     assert r.exit_code != 0, r.output
     assert "--twin" in r.output and "bore 85.0 mm" in r.output and "67.0 mm" in r.output
+
+
+def test_regime_c_fine_tunes_on_the_records(tmp_path, imported):
+    twin = _twin(tmp_path, je.presets.get("genset-196"), speeds=False)
+    out = tmp_path / "c.eqx"
+    # a.txt's speed: the imported record's own; b.txt (not among --data): --twin-speed-rpm
+    args = ["--twin", twin, "--data", imported, "--twin-speed-rpm", 3000, "--out", out]
+    r = _train(*args, *TINY)
+    assert r.exit_code == 0, r.output
+    meta = read_header(out)[0]["meta"]
+    assert meta["regime"] == "c" and meta["data"] == [str(imported)]
+    assert meta["kept"] in ("pretrained", "least_squares", "trained")
