@@ -2,6 +2,7 @@
 same cycles.
 
     python benchmarks/observer_real.py [--engine twin.toml] [--preset]
+    # benchmarks/results/observer_real.json was written with --preset
     # -> benchmarks/results/observer_real.json, observer_real.png
 
 The genset recordings of `tue-4gb10` are imported as `jaxengine import` does (engine geometry
