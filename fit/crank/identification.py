@@ -21,6 +21,7 @@ import jaxengine as je
 from fit.crank.cases import crank_cases
 from fit.crank.problem import CrankProblem, ScaledProblem, residual_jacobian
 from fit.crank.report import CrankReport, describe_combination, identifiability, parameter_names
+from fit.training.gradient_mode import choose_mode
 
 
 def identify_crank(
@@ -43,6 +44,7 @@ def identify_crank(
     rotor_inertia=None,
     average_cycles=None,
     fit_friction=True,
+    gradient="auto",
 ):
     """Identify `spec.crank` (inertias, stiffnesses, dampings) from measured speed and pressure.
 
@@ -65,6 +67,11 @@ def identify_crank(
       from the spec's FMEP law at the peak pressures) as one more nuisance per cycle: a friction
       step at a cycle boundary rings the free end, and the first cycles' peaks are not in the
       record.
+    - `gradient` (`method="optax"`): "forward" (the residual's block forward-mode Jacobian,
+      3 N_L - 2 + 2 N_L + 2 n_cycles tangents per operating point, contracted with the residual),
+      "reverse" (one backward sweep) or "auto" (`fit.training.gradient_mode.choose_mode` on
+      the tangents per point: reverse for dmb-i4, whose 32 tangents cost about 4x the reverse
+      sweep, benchmarks/fit_speed.py). Levenberg-Marquardt always uses the forward Jacobian.
 
     **Returns:** `(spec_fitted, CrankReport)`.
 
@@ -80,6 +87,7 @@ def identify_crank(
     """
     if method not in ("lm", "optax"):
         raise ValueError(f"method must be 'lm' or 'optax', got {method!r}")
+    choose_mode(gradient, 0)  # validate early
     if not bound > 1:
         raise ValueError(f"bound must be > 1 (a factor around the starting values), got {bound}")
     cases, init = crank_cases(
@@ -141,7 +149,12 @@ def identify_crank(
         # L-BFGS (zoom line search): on this ill-conditioned problem it ends with an 8x lower
         # residual than Adam in the same 800 steps (benchmarks/fit_crank.py)
         opt = optax.lbfgs() if optimizer is None else optimizer
-        plain = ScaledProblem(problem, y0, scale, plain=True)
+        # forward: the block Jacobian, one tangent per train parameter and own nuisance of a
+        # point (32 for dmb-i4 with 2 cycles) at about 1.1 forward passes each, against about 9
+        # for the reverse sweep (benchmarks/fit_speed.py): "auto" goes by that count
+        n_tangents = int(y0["z"].size) + sum(int(y0[k][0].size) for k in y0 if k != "z")
+        mode = choose_mode(gradient, n_tangents)
+        plain = ScaledProblem(problem, y0, scale, plain=mode == "reverse")
         u, train_report = train(
             u0,
             lambda q, _: jnp.sum(plain(q, args) ** 2),
@@ -150,6 +163,7 @@ def identify_crank(
             steps=steps,
             progress=progress,
             description="crank fit (optax)",
+            gradient="reverse",  # the problem's own forward-mode derivative when not plain
         )
         iterations = train_report.steps
         losses = train_report.train_loss

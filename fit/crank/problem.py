@@ -61,6 +61,12 @@ class CrankProblem(eqx.Module):
 
     def block_jacobian(self, y, args):
         """(dr/dz [n_ops, rows, P], dr/d(own nuisance) [n_ops, rows, 2 N_L + (2) n_cycles])."""
+        _, jz, jn = self.block_linearisation(y, args)
+        return jz, jn
+
+    def block_linearisation(self, y, args):
+        """(the residual as `residual_plain`, dr/dz, dr/d(own nuisance)) from one forward pass
+        per operating point: the residual is the pass's primal, not evaluated again."""
         cases, omega_start = args
 
         def one(case, twist, domega, om, load, friction):
@@ -68,12 +74,14 @@ class CrankProblem(eqx.Module):
 
             def res(z, nz):
                 fr = None if friction is None else nz[2 * n + k :]
-                return self.residual_one(
+                r = self.residual_one(
                     self.crank(z), case, nz[:n], nz[n : 2 * n], om, nz[2 * n : 2 * n + k], fr
-                ).reshape(-1)
+                )
+                return r.reshape(-1), r
 
             nz = _nuisance_one(twist, domega, load, friction)
-            return jax.jacfwd(res, argnums=(0, 1))(y["z"], nz)
+            (jz, jn), r = jax.jacfwd(res, argnums=(0, 1), has_aux=True)(y["z"], nz)
+            return r, jz, jn
 
         return jax.vmap(one)(
             cases, y["twist"], y["domega"], omega_start, y["load"], y.get("friction")
@@ -102,10 +110,9 @@ def _residual_block_jvp(primals, tangents):
         y,
         is_leaf=lambda a: a is None,
     )
-    jz, jn = problem.block_jacobian(y, args)
+    r, jz, jn = problem.block_linearisation(y, args)
     tn = _nuisance_one(t["twist"], t["domega"], t["load"], t.get("friction"))
     dr = jnp.einsum("orp,p->or", jz, t["z"]) + jnp.einsum("orq,oq->or", jn, tn)
-    r = problem.residual_plain(y, args)
     return r, dr.reshape(r.shape)
 
 

@@ -1,8 +1,9 @@
-"""The one training loop of jaxengine: optax + `eqx.filter_value_and_grad`, one jit region per step.
+"""The one training loop of jaxengine: optax + a value and gradient, one jit region per step.
 
 Every gradient-trained model (the optax crank fit, the TDNN, the LOLIMOT fine-tuning) goes through
 `train`. A step draws its batch (a random minibatch of fixed data, or a freshly simulated batch from
-`sample(key)`), evaluates the loss and its gradient, and applies the optimiser update, all inside
+`sample(key)`), evaluates the loss and its gradient (reverse mode, or forward mode for few
+parameters: `fit.training.gradient_mode`), and applies the optimiser update, all inside
 one `eqx.filter_jit`. Validation runs every `val_every` steps; the best model on validation is
 kept, and training stops early when it has not improved for `patience` validations.
 """
@@ -20,6 +21,7 @@ import jax
 import numpy as np
 import optax
 
+from fit.training.gradient_mode import choose_mode, forward_gradient, parameter_count
 from fit.training.progress import Progress, TextProgress, as_progress
 
 
@@ -106,6 +108,7 @@ def train(
     trainable: Callable[[Any], bool] = eqx.is_inexact_array,
     progress: bool | Progress | None = True,
     description: str = "training",
+    gradient: str = "auto",
 ) -> tuple[Any, TrainReport]:
     """Minimise `loss_fn(model, batch)` by gradient descent; return the best model and a report.
 
@@ -127,6 +130,9 @@ def train(
         key: PRNG key for minibatches / `sample` (default key 0), so runs are reproducible.
         progress: a `(done, total)` callable told of the steps taken (the CLI passes a bar),
             True for a line on stderr with the current losses, None/False for silence.
+        gradient: "reverse" (`eqx.filter_value_and_grad`), "forward" (`jax.jacfwd`, one tangent
+            per trained scalar) or "auto" (`fit.training.gradient_mode.choose_mode`: forward
+            for at most `FORWARD_MAX_PARAMS` trained scalars). The same gradient either way.
 
     >>> import jax.numpy as jnp, optax
     >>> from fit import train
@@ -156,6 +162,7 @@ def train(
 
     params, static = eqx.partition(model, trainable)
     opt_state = optimizer.init(params)
+    mode = choose_mode(gradient, parameter_count(params))
 
     def batch_for(step_key):
         if sample is not None:
@@ -167,14 +174,18 @@ def train(
     def loss_of(p, batch):
         return loss_fn(eqx.combine(p, static), batch)
 
+    # the loss as differentiated: forward mode answers reverse-mode requests too (the line
+    # searches of optax.lbfgs differentiate `value_fn` themselves)
+    diff_loss = forward_gradient(loss_of) if mode == "forward" else loss_of
+
     @eqx.filter_jit
     def step(p, state, step_key):
         batch = batch_for(step_key)
-        value, grads = eqx.filter_value_and_grad(loss_of)(p, batch)
+        value, grads = eqx.filter_value_and_grad(diff_loss)(p, batch)
         if isinstance(optimizer, optax.GradientTransformationExtraArgs):
             # line-search optimisers (optax.lbfgs) take the loss itself; others ignore it
             updates, state = optimizer.update(
-                grads, state, p, value=value, grad=grads, value_fn=lambda q: loss_of(q, batch)
+                grads, state, p, value=value, grad=grads, value_fn=lambda q: diff_loss(q, batch)
             )
         else:
             updates, state = optimizer.update(grads, state, p)

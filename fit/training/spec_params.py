@@ -8,12 +8,15 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
+from fit.training.gradient_mode import choose_mode
+
 
 @dataclasses.dataclass(frozen=True)
 class IdentifyReport:
     """`values`: the fitted parameters (a tuple like `select(spec)`); `initial_loss`,
     `final_loss`; `iterations`; `converged`; `message`; `at_bounds` (indices of scalars that
-    moved more than the bound factor allows, flattened order)."""
+    moved more than the bound factor allows, flattened order); `gradient`: the mode used
+    ("forward" or "reverse")."""
 
     values: tuple
     initial_loss: float
@@ -22,10 +25,20 @@ class IdentifyReport:
     converged: bool
     message: str
     at_bounds: tuple
+    gradient: str = "forward"
 
 
 def identify(
-    spec, loss, select, *, positive=True, bound=100.0, max_steps=100, rtol=1e-6, atol=1e-8
+    spec,
+    loss,
+    select,
+    *,
+    positive=True,
+    bound=100.0,
+    max_steps=100,
+    rtol=1e-6,
+    atol=1e-8,
+    gradient="auto",
 ):
     """Fit the spec parameters picked by `select` so that `loss(spec)` is smallest.
 
@@ -37,6 +50,11 @@ def identify(
       leaves to fit (each an array).
     - `positive`: fit the log of each parameter (all must be > 0), bounded to
       [p0 / bound, p0 * bound] by a tanh map; else fit them directly, unbounded.
+    - `gradient`: how the derivatives are formed: "forward" (one tangent per fitted scalar),
+      "reverse" (one backward sweep per residual, one in all for a scalar loss) or "auto":
+      forward for least squares when there are no more scalars than residuals, for a scalar
+      loss when there are at most `fit.training.gradient_mode.FORWARD_MAX_PARAMS` of them
+      (a sweep back through `je.simulate` costs about 11 forward passes). Same fit either way.
 
     **Returns:** `(spec_fitted, IdentifyReport)`.
 
@@ -78,13 +96,26 @@ def identify(
     def fn(z, _):
         return loss(to_spec(z)[0])
 
+    n_params = sum(int(x.size) for x in leaves0)
     if scalar:
+        mode = choose_mode(gradient, n_params)
         sol = optx.minimise(
-            fn, optx.BFGS(rtol=rtol, atol=atol), z0, max_steps=max_steps, throw=False
+            fn,
+            optx.BFGS(rtol=rtol, atol=atol),
+            z0,
+            max_steps=max_steps,
+            throw=False,
+            options={"autodiff_mode": "fwd" if mode == "forward" else "bwd"},
         )
     else:
+        mode = choose_mode(gradient, n_params, threshold=int(out0.size))
         sol = optx.least_squares(
-            fn, optx.LevenbergMarquardt(rtol=rtol, atol=atol), z0, max_steps=max_steps, throw=False
+            fn,
+            optx.LevenbergMarquardt(rtol=rtol, atol=atol),
+            z0,
+            max_steps=max_steps,
+            throw=False,
+            options={"jac": "fwd" if mode == "forward" else "bwd"},
         )
     z = sol.value
     fitted, vals = to_spec(z)
@@ -103,6 +134,7 @@ def identify(
         converged=ok and np.isfinite(final),
         message="successful" if ok else str(sol.result),
         at_bounds=at_b,
+        gradient=mode,
     )
     return fitted, rep
 

@@ -42,10 +42,15 @@ def _lm_trace(spec, cyc, meas, x0, ref, weight, iterations, tol):
 
     n = x0.shape[0]
 
+    def linearised(x):
+        """(residual, Jacobian) at x from one forward-mode pass (the residual is its primal)."""
+        jac, r = jax.jacfwd(lambda v: (resid(v),) * 2, has_aux=True)(x)
+        return r, jac
+
     def body(state, _):
-        x, lam, cost, dx_last = state
-        r = resid(x)
-        jac = jax.jacfwd(resid)(x)
+        # the residual and Jacobian at x come with the state: both were formed when x was tried,
+        # so a step costs one forward pass with its n tangents, not that plus two more passes
+        x, lam, cost, dx_last, r, jac = state
         jtj = jac.T @ jac
         g = jac.T @ r
         d = jnp.diag(jtj) + 1e-12
@@ -55,27 +60,32 @@ def _lm_trace(spec, cyc, meas, x0, ref, weight, iterations, tol):
         new = new.at[2].set(jnp.clip(new[2], 0.05, 8.0))
         if n > 5:
             new = new.at[5].set(jnp.clip(new[5], 0.0, 0.95))
-        r_new = resid(new)
+        r_new, jac_new = linearised(new)
         c_new = jnp.sum(r_new**2)
         better = jnp.isfinite(c_new) & (c_new < cost)
-        x = jnp.where(better, new, x)
+        keep = lambda a, b: jnp.where(better, a, b)
         # size of the last accepted step; a rejected step at huge damping means x is the minimum
-        dx = jnp.where(better, jnp.max(jnp.abs(new - state[0])), jnp.where(lam > 1e4, 0.0, dx_last))
+        dx = jnp.where(better, jnp.max(jnp.abs(new - x)), jnp.where(lam > 1e4, 0.0, dx_last))
         return (
-            x,
+            keep(new, x),
             jnp.where(better, lam * 0.3, lam * 10.0),
-            jnp.where(better, c_new, cost),
+            keep(c_new, cost),
             dx,
+            keep(r_new, r),
+            keep(jac_new, jac),
         ), None
 
-    c0 = jnp.sum(resid(x0) ** 2)
+    r0, jac0 = linearised(x0)
+    c0 = jnp.sum(r0**2)
     init = (
         x0,
         jnp.asarray(1e-3, x0.dtype),
         jnp.where(jnp.isfinite(c0), c0, jnp.inf),
         jnp.asarray(jnp.inf, x0.dtype),
+        r0,
+        jac0,
     )
-    (x, lam, cost, dx), _ = jax.lax.scan(body, init, None, length=iterations)
+    (x, lam, cost, dx, _, _), _ = jax.lax.scan(body, init, None, length=iterations)
     ok = jnp.isfinite(cost) & (dx < tol)
     return x, cost, ok
 

@@ -42,6 +42,16 @@ class SpeedWiebeFit(eqx.Module):
     prior_wiebe: je.Wiebe
 
 
+@eqx.filter_jit
+def _reference_runs(spec, ops, keys, n_cycles, step_deg):
+    """The reference simulations, one per operating point (compiled once per shape)."""
+    return jax.vmap(
+        lambda o, k: je.simulate(
+            spec, o, n_cycles=n_cycles, key=k, step_deg=step_deg, output_step_deg=step_deg
+        )
+    )(ops, keys)
+
+
 def _own_to_flat(p_own, shifts, i0, i1):
     """[n_cyc, n_cyl, S] own axes -> [i1 - i0 + 1, n_cyl] on cylinder 1's axis (static shifts)."""
     n_cyc, n_cyl, s = p_own.shape
@@ -115,11 +125,7 @@ def identify_wiebe_from_speed(
     ops = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (n_ops,)), ops)
     key = jax.random.key(0) if key is None else key
     keys = jax.random.split(key, n_ops)
-    ref = jax.vmap(
-        lambda o, k: je.simulate(
-            spec, o, n_cycles=n_cyc, key=k, step_deg=step_deg, output_step_deg=step_deg
-        )
-    )(ops, keys)
+    ref = _reference_runs(spec, ops, keys, n_cyc, step_deg)
     s = int(round(720.0 / step_deg))
     th = np.asarray(ref.crank_angle_deg[0])
     v = spec.valves
@@ -269,40 +275,49 @@ def identify_wiebe_from_speed(
     def r_flat(v, od, mo, fo, lo):
         return residual(unravel(v), od, mo, fo, lo)
 
-    @eqx.filter_jit
-    def lm_step(v, lam, cost, od, mo, fo, lo):
-        r = r_flat(v, od, mo, fo, lo)
-        jac = jax.jacfwd(r_flat)(v, od, mo, fo, lo)
+    def linearised(v, od, mo, fo, lo):
+        """(residual, Jacobian) at v from one forward-mode pass (the residual is its primal)."""
+        jac, r = jax.jacfwd(lambda u: (r_flat(u, od, mo, fo, lo),) * 2, has_aux=True)(v)
+        return r, jac
+
+    def lm_step(v, lam, cost, r, jac, first, od, mo, fo, lo):
+        # r and jac at v come with the state, formed when v was tried: one forward pass with
+        # its tangents per step, not that plus two more passes. `first`: linearise at v only
+        # (the same compiled step starts the state)
         jtj = jac.T @ jac
         d = jnp.diag(jtj) + 1e-9
         step = -jnp.linalg.solve(jtj + lam * jnp.diag(d), jac.T @ r)
+        step = jnp.where(first, 0.0, step)
         new = v + step
-        c_new = jnp.sum(r_flat(new, od, mo, fo, lo) ** 2)
-        better = jnp.isfinite(c_new) & (c_new < cost)
+        r_new, jac_new = linearised(new, od, mo, fo, lo)
+        c_new = jnp.sum(r_new**2)
+        better = first | (jnp.isfinite(c_new) & (c_new < cost))
+        keep = lambda a, b: jnp.where(better, a, b)
         return (
-            jnp.where(better, new, v),
-            jnp.where(better, lam * 0.3, lam * 10.0),
-            jnp.where(better, c_new, cost),
-            jnp.max(jnp.abs(step)),
+            keep(new, v),
+            jnp.where(first, lam, jnp.where(better, lam * 0.3, lam * 10.0)),
+            keep(c_new, cost),
+            keep(r_new, r),
+            keep(jac_new, jac),
+            jnp.where(first, jnp.inf, jnp.max(jnp.abs(step))),
         )
 
-    step_all = jax.vmap(lm_step, in_axes=(0, 0, 0, 0, 0, 0, 0))
-    cost_all = eqx.filter_jit(
-        jax.vmap(lambda v, od, mo, fo, lo: jnp.sum(r_flat(v, od, mo, fo, lo) ** 2))
-    )
-    v = flat0
-    cost = cost_all(v, *args)
-    lam = jnp.full((n_ops,), 1e-2)
-    last_step = jnp.full((n_ops,), jnp.inf)
+    # jitted once around the vmap: compiled at the first call, not batched anew at each
+    step_all = eqx.filter_jit(jax.vmap(lm_step, in_axes=(0, 0, 0, 0, 0, None, 0, 0, 0, 0)))
+    n_rows_all = jax.eval_shape(jax.vmap(r_flat), flat0, *args).shape[-1]
+    zeros = jnp.zeros((n_ops, n_rows_all))
+    state = (flat0, jnp.full((n_ops,), 1e-2), jnp.full((n_ops,), jnp.inf), zeros)
+    state += (jnp.zeros((n_ops, n_rows_all, flat0.shape[-1])),)
+    v, lam, cost, r, jac, last_step = step_all(*state, jnp.asarray(True), *args)
     report_progress = as_progress(progress, "Wiebe from speed")
     for i in range(iterations):
-        v, lam, cost, last_step = step_all(v, lam, cost, *args)
+        v, lam, cost, r, jac, last_step = step_all(v, lam, cost, r, jac, jnp.asarray(False), *args)
         if report_progress:
             report_progress(i + 1, iterations)
     y = jax.vmap(unravel)(v)
     x = y["x"]
     n_rows = measured.shape[1] * measured.shape[2]
-    r_final = jax.vmap(r_flat)(v, *args)[:, :n_rows]
+    r_final = r[:, :n_rows]  # the residual at v, carried with the state
     speed_rms = jnp.sqrt(jnp.mean(r_final**2, -1)) / weight.mean()
     energy = p_e * x[..., 3]
     w = je.Wiebe(
