@@ -2536,6 +2536,75 @@ def page_fit() -> str:
         )
     )
     s.append(source("fit_wiebe_speed"))
+    if (RESULTS / "fit_speed.json").exists():
+        s.append(_fit_speed_section(load("fit_speed")))
+    return "\n".join(s)
+
+
+def _fit_speed_section(f: dict) -> str:
+    """Forward- vs reverse-mode derivative costs and the fits' wall times before/after."""
+    s = ["## Fit speed: forward mode and one-pass linearisations\n"]
+    if "simulate_gradient" in f:
+        g = f["simulate_gradient"]
+        fm = g["forward_mode_over_forward_pass"]
+        s.append(
+            f"Derivative cost as a ratio to the forward pass ({g['case']}): reverse mode "
+            f"{num(g['reverse_over_forward_pass'], 1)}×; forward mode with n tangents "
+            + ", ".join(f"n = {n}: {num(v, 1)}×" for n, v in fm.items())
+            + f" (`fit.training.gradient_mode`: forward for at most {g['forward_max_params']} "
+            'parameters under `gradient="auto"`; forward and reverse agree to '
+            f"{g['max_rel_diff_forward_vs_reverse']:.1e} relative).\n"
+        )
+    if "crank_derivatives" in f:
+        cd = f["crank_derivatives"]
+        s.append(
+            f"Crank fit ({cd['parameters_train']} train parameters, "
+            f"{cd['tangents_per_operating_point']} tangents per operating point): block forward "
+            f"linearisation {num(cd['block_linearisation_over_forward_pass'], 1)}× the forward "
+            f"pass, the gradient by it {num(cd['forward_gradient_over_forward_pass'], 1)}×, the "
+            f"reverse-mode gradient {num(cd['reverse_gradient_over_forward_pass'], 1)}×.\n"
+        )
+    if "wiebe_pressure" in f:
+        wd = f["wiebe_pressure"]["derivatives"]
+        s.append(
+            f"Wiebe from pressure ({wd['parameters_per_trace']} parameters per trace, "
+            f"{wd['traces']} traces): forward Jacobian "
+            f"{num(wd['jacobian_forward_over_forward_pass'], 1)}× the forward pass, reverse-mode "
+            f"gradient of the squared residual {num(wd['gradient_reverse_over_forward_pass'], 1)}×.\n"
+        )
+    s.append(
+        "End to end, the fits as of commit "
+        f"`{f['before_commit']}` against the current ones, alternating: a first call (compile "
+        "included, what one fit costs) and a repeat call (compiled); reduced configurations (see "
+        "the script):\n"
+    )
+    rows = []
+    for label, part, key in [
+        ("crank, Levenberg-Marquardt", "crank_fit", "lm"),
+        ("crank, optax L-BFGS: reverse → forward", "crank_fit", "optax"),
+        ("Wiebe from pressure", "wiebe_pressure", "fit"),
+        ("Wiebe from speed", "wiebe_speed", "fit"),
+    ]:
+        if part not in f:
+            continue
+        r = f[part][key]
+        a, b = [v for k, v in r.items() if k.endswith("_s")]
+        load_avg = f[part]["load_average_1min"]
+        rows.append(
+            [
+                label,
+                f"{num(a[0], 1)} → {num(b[0], 1)}",
+                num(a[0] / b[0], 2) + "×",
+                f"{num(a[1], 1)} → {num(b[1], 1)}",
+                num(a[1] / b[1], 2) + "×",
+                f"{r['max_rel_diff_fitted']:.1e}",
+                f"{load_avg[0]:.1f}–{load_avg[1]:.1f}",
+            ]
+        )
+    header = ["fit", "first call (s)", "speed-up", "repeat call (s)", "speed-up"]
+    header += ["max rel. diff. fitted", "load (1 min, 2 cores)"]
+    s.append(table(header, rows))
+    s.append(versions(f) + source("fit_speed"))
     return "\n".join(s)
 
 
