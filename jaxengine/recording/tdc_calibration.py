@@ -216,7 +216,10 @@ def _pressure(tc, values) -> np.ndarray:
     it for every record length."""
     gain = np.asarray(tc.gain_pa_per_v)
     values = np.asarray(values)
-    dtype = np.result_type(gain.dtype, values.dtype, np.asarray(tc.offset_v).dtype)
+    # the dtype jax computes in (float32 unless x64 is on)
+    dtype = jax.dtypes.canonicalize_dtype(
+        np.result_type(gain.dtype, values.dtype, np.asarray(tc.offset_v).dtype)
+    )
     offset = np.asarray(tc.offset_v, dtype)[:, None]
     return (gain.astype(dtype) * (values.astype(dtype) - offset)).astype(dtype)
 
