@@ -3,8 +3,8 @@
 Reverse mode (`jax.value_and_grad`) costs one backward sweep whatever the parameter count; through
 `je.simulate` that sweep costs about 10-12 forward passes on a CPU (benchmarks/gradient_cost.py).
 Forward mode (`jax.jacfwd`: one tangent per parameter, vectorised with vmap, the forward pass
-carried along once) costs about 1 + c n forward passes for n parameters, c well below 1 on a CPU
-where the small per-step arrays leave the kernels launch-bound (benchmarks/fit_speed.py measures c).
+carried along once) costs more per tangent the fewer there are: through `je.simulate` in float64
+about 8 forward passes for one tangent, 17 for eight, 20 for sixteen (benchmarks/fit_speed.py).
 `mode="auto"` picks forward mode for at most `FORWARD_MAX_PARAMS` scalar parameters: a rule, not
 a timing, so that the choice is the same at every trace and inside `jit`.
 """
@@ -20,11 +20,12 @@ import jax.numpy as jnp
 __all__ = ["FORWARD_MAX_PARAMS", "choose_mode", "forward_gradient", "parameter_count"]
 __all__ += ["value_and_grad"]
 
-# At most this many scalar parameters: forward mode. The reverse sweep through je.simulate costs
-# about 11 forward passes (benchmarks/results/gradient_cost.json); eight tangents carried along
-# one forward pass cost about 3-5 (benchmarks/results/fit_speed.json), sixteen about as much as
-# the reverse sweep.
-FORWARD_MAX_PARAMS = 8
+# At most this many scalar parameters: forward mode. Through je.simulate (dmb-i4, float64,
+# benchmarks/results/fit_speed.json) the reverse sweep runs in 11.0 forward passes, forward mode
+# in 8.0 / 8.5 / 12.3 / 16.9 for 1 / 2 / 4 / 8 tangents (the implicit solver's tangent solves are
+# not free), so forward wins the run time up to about 3; it compiles in well under half the
+# reverse sweep's time at any of these counts, which a short fit may weigh instead (gradient=).
+FORWARD_MAX_PARAMS = 3
 
 _MODES = ("auto", "forward", "reverse")
 
@@ -49,7 +50,7 @@ def choose_mode(mode: str, n_params: int, threshold: int = FORWARD_MAX_PARAMS) -
     Example:
         ```python
         from fit.training.gradient_mode import choose_mode
-        choose_mode("auto", 5), choose_mode("auto", 50), choose_mode("reverse", 5)
+        choose_mode("auto", 2), choose_mode("auto", 50), choose_mode("reverse", 2)
         # ('forward', 'reverse', 'reverse')
         ```
     """
