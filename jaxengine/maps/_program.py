@@ -12,13 +12,14 @@ a folder safely.
 import functools
 import hashlib
 import os
-import pickle
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import jax
 import numpy as np
+
+from ._tree_json import treedef_from_json, treedef_to_json
 
 
 @functools.cache
@@ -92,14 +93,16 @@ class StoredProgram:
         return jax.tree.unflatten(out_tree, call(*arrays))
 
     def _paths(self, key: str) -> tuple[Path, Path]:
-        return self.folder / f"{key}.jaxexport", self.folder / f"{key}.tree"
+        return self.folder / f"{key}.jaxexport", self.folder / f"{key}.tree.json"
 
     def _load(self, key: str):
         prog, tree = self._paths(key)
         try:
             exported = jax.export.deserialize(bytearray(prog.read_bytes()))
-            out_tree = jax.tree.structure(pickle.loads(tree.read_bytes()))
+            out_tree = treedef_from_json(tree.read_text())
         except Exception:  # absent, partial or from an incompatible jax: trace afresh
+            return None
+        if out_tree is None:
             return None
         self.hits += 1
         return jax.jit(exported.call), out_tree
@@ -120,21 +123,18 @@ class StoredProgram:
         shapes = [jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=_sharding(x)) for x in arrays]
         exported = jax.export.export(jax.jit(flat))(*shapes)
         try:
-            self.folder.mkdir(parents=True, exist_ok=True)
-            blobs = (exported.serialize(), pickle.dumps(_skeleton(out_tree[0])))
-            for path, data in zip(self._paths(key), blobs, strict=True):
-                tmp = path.with_suffix(f".{os.getpid()}.tmp")
-                tmp.write_bytes(data)
-                os.replace(tmp, path)  # atomic: a reader sees a whole entry or none
-        except (OSError, ImportError, pickle.PicklingError):
+            tree_json = treedef_to_json(out_tree[0])
+            if tree_json is not None:  # else: an output tree without a JSON form, not kept
+                self.folder.mkdir(parents=True, exist_ok=True)
+                blobs = (exported.serialize(), tree_json.encode())
+                # the tree last: a reader needs both, so it sees a whole entry or none
+                for path, data in zip(self._paths(key), blobs, strict=True):
+                    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+                    tmp.write_bytes(data)
+                    os.replace(tmp, path)  # atomic
+        except (OSError, ImportError):
             pass  # a read-only cache (or no flatbuffers): run without keeping the program
         return jax.jit(exported.call), out_tree[0]
-
-
-def _skeleton(treedef):
-    # The output tree with zeros for leaves: pickled as objects, not as a treedef (a treedef's
-    # pickle copies equinox's sentinels, which then no longer compare as themselves).
-    return jax.tree.unflatten(treedef, [0] * treedef.num_leaves)
 
 
 def _sharding(x):

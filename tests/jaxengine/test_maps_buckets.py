@@ -1,6 +1,8 @@
 """Bucketed batches: 7 and 9 points run one traced program, with the results of unpadded runs;
 the program kept on disk gives the jitted program's results."""
 
+import json
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -67,6 +69,8 @@ def test_seven_and_nine_points_share_one_program(small, tmp_path):
     r7, _ = maps.simulate_batch(spec, seven, program_dir=tmp_path, **kw)
     r9, _ = maps.simulate_batch(spec, ops, program_dir=tmp_path, **kw)
     assert len(list(tmp_path.glob("*.jaxexport"))) == 1, "7 and 9 points must share a program"
+    (tree,) = tmp_path.glob("*.tree.json")  # the output tree as JSON, never a pickle
+    assert '"class": "SimResult"' in json.dumps(json.loads(tree.read_text()))
     assert r7.pressure.shape[0] == 7 and r9.pressure.shape[0] == 9  # the padding is dropped
     # Unbucketed: a vmap exactly 7 wide, no padding, jitted in this process.
     ref, _ = maps.simulate_batch(spec, seven, lanes=7, **kw)
