@@ -2551,9 +2551,9 @@ def _fit_speed_section(f: dict) -> str:
             f"Derivative cost as a ratio to the forward pass ({g['case']}): reverse mode "
             f"{num(g['reverse_over_forward_pass'], 1)}×; forward mode with n tangents "
             + ", ".join(f"n = {n}: {num(v, 1)}×" for n, v in fm.items())
-            + f" (`fit.training.gradient_mode`: forward for at most {g['forward_max_params']} "
-            'parameters under `gradient="auto"`; forward and reverse agree to '
-            f"{g['max_rel_diff_forward_vs_reverse']:.1e} relative).\n"
+            + "; forward mode wins the run time up to about 3 parameters, the bound of "
+            '`gradient="auto"` (`fit.training.gradient_mode.FORWARD_MAX_PARAMS`); forward and '
+            f"reverse agree to {g['max_rel_diff_forward_vs_reverse']:.1e} relative.\n"
         )
     if "crank_derivatives" in f:
         cd = f["crank_derivatives"]
