@@ -2547,12 +2547,14 @@ def _fit_speed_section(f: dict) -> str:
     if "simulate_gradient" in f:
         g = f["simulate_gradient"]
         fm = g["forward_mode_over_forward_pass"]
+        rev = g["reverse_over_forward_pass"]
+        wins = max((int(n) for n, v in fm.items() if v < rev), default=0)
         s.append(
             f"Derivative cost as a ratio to the forward pass ({g['case']}): reverse mode "
             f"{num(g['reverse_over_forward_pass'], 1)}×; forward mode with n tangents "
             + ", ".join(f"n = {n}: {num(v, 1)}×" for n, v in fm.items())
-            + "; forward mode wins the run time up to about 3 parameters, the bound of "
-            '`gradient="auto"` (`fit.training.gradient_mode.FORWARD_MAX_PARAMS`); forward and '
+            + f"; forward mode runs quicker up to n = {wins} of these (the bound of "
+            '`gradient="auto"` is `fit.training.gradient_mode.FORWARD_MAX_PARAMS`); forward and '
             f"reverse agree to {g['max_rel_diff_forward_vs_reverse']:.1e} relative.\n"
         )
     if "crank_derivatives" in f:
