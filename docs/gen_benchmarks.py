@@ -257,6 +257,42 @@ def headlines() -> list[Headline]:
             "tdnn",
         )
     )
+    orr = load("observer_real")["overall"]
+    ob, ob1 = orr["observer"], orr["B1"]
+    h.append(
+        Headline(
+            "observer on real genset test cycles: R² / Pmax err / skill Pmax, IMEP (twin crank, "
+            f"law from a map of training records; B1: R² {num(ob1['r2'], 3)}, Pmax err "
+            f"{pct(ob1['pmax_error'])})",
+            f"{num(ob['r2'], 3)} / {pct(ob['pmax_error'])} / {num(ob['skill_pmax'], 2)}, "
+            f"{num(ob['skill_imep'], 2)}",
+            "≥ 0.97 / ≤ 5 % / ≥ 0.5",
+            ob["r2"] >= 0.97
+            and ob["pmax_error"] <= 0.05
+            and min(ob["skill_pmax"], ob["skill_imep"]) >= 0.5,
+            "observer",
+        )
+    )
+    mr = load("misfire_real")
+    mt, mtw = mr["real"]["test"]["detector"], mr["twin"]["with_twin_threshold"]
+    mtw = mtw["complete_misfires"]["detector"]
+
+    def rates(m):
+        lo, hi = m["detection_rate_95"][0], m["false_alarm_rate_95"][1]
+        return f"{pct(m['detection_rate'])} (≥ {pct(lo, 0)}) / {pct(m['false_alarm_rate'])} (≤ {pct(hi)})"
+
+    h.append(
+        Headline(
+            "misfire on genset records from crank speed: detection / false alarms (95 % bounds), "
+            f"real held-out records ({mt['misfire_cycles']} motored, {mt['fired_cycles']} fired "
+            "cycles); twin (complete misfires)",
+            f"{rates(mt)}; {rates(mtw)}",
+            "≥ 99 % / ≤ 0.1 %",
+            min(mt["detection_rate_95"][0], mtw["detection_rate_95"][0]) >= 0.99
+            and max(mt["false_alarm_rate_95"][1], mtw["false_alarm_rate_95"][1]) <= 0.001,
+            "real_data",
+        )
+    )
     ts = load("tdnn_speed")
     h.append(
         Headline(
