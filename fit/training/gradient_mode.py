@@ -23,9 +23,9 @@ __all__ += ["value_and_grad"]
 # At most this many scalar parameters: forward mode. Through je.simulate (dmb-i4, float64,
 # benchmarks/results/fit_speed.json) the reverse sweep runs in 11.0 forward passes, forward mode
 # in 8.0 / 8.5 / 12.3 / 16.9 for 1 / 2 / 4 / 8 tangents (the implicit solver's tangent solves are
-# not free), so forward wins the run time up to about 3; it compiles in well under half the
+# not free), so forward wins the run time up to 2; it compiles in well under half the
 # reverse sweep's time at any of these counts, which a short fit may weigh instead (gradient=).
-FORWARD_MAX_PARAMS = 3
+FORWARD_MAX_PARAMS = 2
 
 _MODES = ("auto", "forward", "reverse")
 
