@@ -69,6 +69,8 @@ SLOW = (
     "run_transients(",
     "jaxengine control",
     "run_on_ray(",
+    "twin_records(",
+    "simulate_points(",
 )
 
 FENCE = re.compile(

@@ -107,6 +107,7 @@ def _simulate_loss(spec, op, meas):
     return loss
 
 
+@pytest.mark.slow  # two gradients through je.simulate; the identify test below runs both modes fast
 def test_simulate_gradient_forward_matches_reverse(one_cyl):
     spec, op, meas = one_cyl
     loss = _simulate_loss(spec, op, meas)
