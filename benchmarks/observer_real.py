@@ -21,7 +21,9 @@ observer; its pressure is only scored.
 
 Scores are per cycle (`estimators.cycle_scores`): R^2 of the trace, peak pressure, its angle,
 IMEP and MFB50 (Rassweiler-Withrow of the calibrated measured pressure), and the cycle-resolved
-skill, beside B0 and B1 on the same cycles.
+skill, beside B0 and B1 on the same cycles. "On the map" variants add the observer's per-cycle
+deviation from its own mean over the test record to B1: what the observer knows of *this* cycle,
+on the map's level (no measured pressure of the test record enters).
 """
 
 import argparse
@@ -175,11 +177,19 @@ def main(engine: str | None, preset: bool) -> None:
         t = p_true[keep]
         b1 = mean_cycle([_valid(x) for x in tr])
         base = {"B0": mean_cycle(train_cycles), "B1": b1}
+        # On the map: B1 plus the observer's deviation from its own mean over this record's
+        # cycles (no measured pressure enters), as the TDNN "on the map" does.
+        on_map = {
+            f"{n}_on_map": b1[None] + (p[state][keep] - p[state][keep].mean(0)[None])
+            for n, p in preds.items()
+            if n in ("observer", "observer_online")
+        }
         rows[state] = {
             "test_file": str(Path(r.info["file"]).relative_to(DATA)),
             "train_records": len(tr),
             "cycles": int(keep.sum()),
             **{n: score_cycles(t, p[state][keep], grid, vol).to_dict() for n, p in preds.items()},
+            **{n: score_cycles(t, p, grid, vol).to_dict() for n, p in on_map.items()},
             **{
                 n: score_cycles(t, np.broadcast_to(b, t.shape), grid, vol).to_dict()
                 for n, b in base.items()
@@ -188,6 +198,8 @@ def main(engine: str | None, preset: bool) -> None:
         pooled["true"].append(t)
         for n, p in preds.items():
             pooled[n].append(p[state][keep])
+        for n, p in on_map.items():
+            pooled[n].append(p)
         for n, b in base.items():
             pooled[n].append(np.broadcast_to(b, t.shape))
         pooled["record"] += [state] * len(t)
@@ -195,7 +207,8 @@ def main(engine: str | None, preset: bool) -> None:
     rec = np.array(pooled["record"])
     overall = {
         n: score_cycles(true, np.concatenate(pooled[n]), grid, vol, rec).to_dict()
-        for n in (*preds, "B0", "B1")
+        for n in pooled
+        if n not in ("true", "record")
     }
     res = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",

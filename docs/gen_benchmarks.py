@@ -258,12 +258,13 @@ def headlines() -> list[Headline]:
         )
     )
     orr = load("observer_real")["overall"]
-    ob, ob1 = orr["observer"], orr["B1"]
+    ob, ob1 = orr.get("observer_on_map", orr["observer"]), orr["B1"]
     h.append(
         Headline(
             "observer on real genset test cycles: R² / Pmax err / skill Pmax, IMEP (twin crank, "
-            f"law from a map of training records; B1: R² {num(ob1['r2'], 3)}, Pmax err "
-            f"{pct(ob1['pmax_error'])})",
+            "law from a map of training records"
+            + (", its deviation on B1" if "observer_on_map" in orr else "")
+            + f"; B1: R² {num(ob1['r2'], 3)}, Pmax err {pct(ob1['pmax_error'])})",
             f"{num(ob['r2'], 3)} / {pct(ob['pmax_error'])} / {num(ob['skill_pmax'], 2)}, "
             f"{num(ob['skill_imep'], 2)}",
             "≥ 0.97 / ≤ 5 % / ≥ 0.5",
@@ -1678,6 +1679,8 @@ def _observer_real_section(d: dict) -> str:
         "observer_online": "observer, twin, on line",
         "observer_preset": "observer, preset, offline",
         "observer_preset_online": "observer, preset, on line",
+        "observer_on_map": "B1 + the offline twin observer's deviation from its record mean",
+        "observer_online_on_map": "B1 + the on-line twin observer's deviation",
         "B0": "B0 (mean cycle)",
         "B1": "B1 (map)",
     }
@@ -1701,7 +1704,7 @@ def _observer_real_section(d: dict) -> str:
     )
     b1 = d["overall"]["B1"]
     verdicts = []
-    for key in ("observer", "observer_preset"):
+    for key in ("observer", "observer_preset", "observer_on_map"):
         if key not in d["overall"]:
             continue
         o = d["overall"][key]
