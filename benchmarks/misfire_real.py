@@ -28,7 +28,6 @@ it where the drop does not separate the training cycles).
 import json
 import os
 import platform
-import re
 import sys
 import time
 from collections import defaultdict
@@ -40,6 +39,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from import_real import DATA, state_of  # noqa: E402
+from real_split import repeat_number  # noqa: E402
 
 import jaxengine as je  # noqa: E402
 from estimators.misfire.expansion import (  # noqa: E402
@@ -58,11 +58,6 @@ MISFIRE_RATE = 0.15
 INTAKE_BAR = (0.5, 0.65, 0.8, 0.95)
 N_CYCLES = 60
 TRAIN_SEEDS, TEST_SEEDS = (11,), (12, 13, 14, 15)
-
-
-def _repeat(path: str) -> int:
-    m = re.search(r"(\d+)\D*$", Path(path).name.split(".")[0])
-    return int(m.group(1)) if m else 0
 
 
 def _bounds(k: int, n: int) -> tuple[float | None, float | None]:
@@ -148,7 +143,7 @@ def split(records):
         groups[r["group"]].append(r)
     train, test = [], []
     for _, rs in sorted(groups.items()):
-        rs = sorted(rs, key=lambda r: _repeat(r["file"]))
+        rs = sorted(rs, key=lambda r: repeat_number(r["file"]))
         train += rs[:-1]
         test.append(rs[-1])
     return train, test

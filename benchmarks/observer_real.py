@@ -41,12 +41,11 @@ import numpy as np
 
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from import_real import DATA, state_of  # noqa: E402
-from tdnn_real import _repeat  # noqa: E402
+from import_real import DATA  # noqa: E402
+from real_split import measured_cycles, score_held_out, split_records  # noqa: E402
 
 import jaxengine as je  # noqa: E402
 from estimators.baselines import mean_cycle  # noqa: E402
-from estimators.cycle_scores import score_cycles  # noqa: E402
 from estimators.observer.records import observe_records, record_intake_pressure  # noqa: E402
 from fit.wiebe.record_map import record_wiebe_map  # noqa: E402
 from jaxengine.recording import engine_for_recording, import_recordings  # noqa: E402
@@ -57,22 +56,6 @@ OUT = ROOT / "benchmarks" / "results" / "observer_real.json"
 FIGURE = ROOT / "benchmarks" / "results" / "observer_real.png"
 TWIN = ROOT / "benchmarks" / "results" / "observer_real_twin.toml"
 GEOMETRY = dict(cylinders=1, bore_mm=67, stroke_mm=55, conrod_mm=84, compression_ratio=8.5)
-
-
-def split(done):
-    """{state: (train, test)} of fired records, states with at least three repeats."""
-    by_state = defaultdict(list)
-    for r in done:
-        if r.info["motored"] or not np.any(np.asarray(r.result.cycle_valid)):
-            continue
-        by_state[state_of(Path(r.info["file"]))].append(r)
-    out = {}
-    for state, rs in sorted(by_state.items()):
-        if len(rs) < 3 or state.endswith("motored"):
-            continue
-        rs = sorted(rs, key=lambda r: _repeat(r.info["file"]))
-        out[state] = (rs[:-1], [rs[-1]])
-    return out
 
 
 def fit_twin(states, done) -> float:
@@ -117,11 +100,6 @@ def laws(spec, states):
     return out, time.perf_counter() - t0
 
 
-def _valid(r) -> np.ndarray:
-    p = np.asarray(r.result.pressure)[:, 0]
-    return p[np.asarray(r.result.cycle_valid) & np.all(np.isfinite(p), axis=1)]
-
-
 def observe(spec, states, law):
     """{variant: {state: pressure [C, S]}} of the observer on the test records, and the walls."""
     names = list(states)
@@ -147,7 +125,7 @@ def main(engine: str | None, preset: bool) -> None:
     if not DATA.is_dir():
         raise SystemExit(f"the genset recordings are not at {DATA}")
     done, _ = import_recordings(sorted(DATA.rglob("*.gz")), engine_for_recording(**GEOMETRY))
-    states = split(done)
+    states = split_records(done, validation=False)
     twin_s = None
     if engine is None and not TWIN.exists():
         twin_s = fit_twin(states, done)
@@ -158,58 +136,36 @@ def main(engine: str | None, preset: bool) -> None:
     grid = np.asarray(done[0].result.crank_angle_deg)
     vol = np.asarray(done[0].result.volume)[0]
     train = [r for tr, _ in states.values() for r in tr]
-    train_cycles = [_valid(r) for r in train]
+    train_cycles = [measured_cycles(r) for r in train]
     preds, walls, map_s = {}, {}, {}
     for name, spec in specs.items():
         law, map_s[name] = laws(spec, states)
         p, w = observe(spec, states, law)
         preds[name], walls[name] = p["offline"], w["offline"]
         preds[f"{name}_online"], walls[f"{name}_online"] = p["online"], w["online"]
-    rows, pooled = {}, defaultdict(list)
-    for state, (tr, test) in states.items():
-        r = test[0]
-        p_true = np.asarray(r.result.pressure)[:, 0]
-        keep = np.asarray(r.result.cycle_valid) & np.all(np.isfinite(p_true), axis=1)
-        for p in preds.values():
-            keep = keep & np.all(np.isfinite(p[state]), axis=1)
-        if not keep.any():
-            continue
-        t = p_true[keep]
-        b1 = mean_cycle([_valid(x) for x in tr])
-        base = {"B0": mean_cycle(train_cycles), "B1": b1}
-        # On the map: B1 plus the observer's deviation from its own mean over this record's
-        # cycles (no measured pressure enters), as the TDNN "on the map" does.
-        on_map = {
-            f"{n}_on_map": b1[None] + (p[state][keep] - p[state][keep].mean(0)[None])
-            for n, p in preds.items()
-            if n in ("observer", "observer_online")
+    tests = {state: test[0] for state, (_, test) in states.items()}
+    b1 = {state: mean_cycle([measured_cycles(x) for x in tr]) for state, (tr, _) in states.items()}
+
+    def on_map(state, keep, kept, b1_state):
+        # B1 plus the observer's deviation from its own mean over this record's cycles (no
+        # measured pressure enters), as the TDNN "on the map" does.
+        return {
+            f"{n}_on_map": b1_state[None] + (kept[n] - kept[n].mean(0)[None])
+            for n in ("observer", "observer_online")
+            if n in kept
         }
-        rows[state] = {
-            "test_file": str(Path(r.info["file"]).relative_to(DATA)),
-            "train_records": len(tr),
-            "cycles": int(keep.sum()),
-            **{n: score_cycles(t, p[state][keep], grid, vol).to_dict() for n, p in preds.items()},
-            **{n: score_cycles(t, p, grid, vol).to_dict() for n, p in on_map.items()},
-            **{
-                n: score_cycles(t, np.broadcast_to(b, t.shape), grid, vol).to_dict()
-                for n, b in base.items()
-            },
-        }
-        pooled["true"].append(t)
-        for n, p in preds.items():
-            pooled[n].append(p[state][keep])
-        for n, p in on_map.items():
-            pooled[n].append(p)
-        for n, b in base.items():
-            pooled[n].append(np.broadcast_to(b, t.shape))
-        pooled["record"] += [state] * len(t)
-    true = np.concatenate(pooled["true"])
-    rec = np.array(pooled["record"])
-    overall = {
-        n: score_cycles(true, np.concatenate(pooled[n]), grid, vol, rec).to_dict()
-        for n in pooled
-        if n not in ("true", "record")
-    }
+
+    rows, overall = score_held_out(
+        tests,
+        preds,
+        grid,
+        vol,
+        mean_cycle(train_cycles),
+        b1,
+        derive=on_map,
+        row_info=lambda state: {"train_records": len(states[state][0])},
+    )
+    true_cycles = sum(row["cycles"] for row in rows.values())
     res = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",
         "load_average": os.getloadavg()[0],
@@ -228,7 +184,7 @@ def main(engine: str | None, preset: bool) -> None:
         "observe_s": walls,
         "train_records": len(train),
         "test_records": len(rows),
-        "test_cycles": int(true.shape[0]),
+        "test_cycles": true_cycles,
         "overall": overall,
         "states": rows,
     }
@@ -249,7 +205,7 @@ def _figure(states, predicted, grid) -> None:
     t = np.asarray(r.result.pressure)[:, 0]
     p = predicted[state]
     ok = np.asarray(r.result.cycle_valid) & np.isfinite(p).all(1) & np.isfinite(t).all(1)
-    b1 = mean_cycle([_valid(x) for x in train])
+    b1 = mean_cycle([measured_cycles(x) for x in train])
     near = (grid >= -60) & (grid <= 100)
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
     ax = axes[0]

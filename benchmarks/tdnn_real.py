@@ -17,10 +17,8 @@ per cycle (`estimators.cycle_scores`): R^2 of the trace, peak pressure, its angl
 import json
 import os
 import platform
-import re
 import sys
 import time
-from collections import defaultdict
 from pathlib import Path
 
 import jax
@@ -29,9 +27,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from import_real import DATA, state_of  # noqa: E402
+from real_split import measured_cycles, score_held_out, split_records  # noqa: E402
 
-from estimators.baselines import baseline_scores, map_mean_cycle, mean_cycle  # noqa: E402
-from estimators.cycle_scores import score_cycles  # noqa: E402
+from estimators.baselines import map_mean_cycle, mean_cycle  # noqa: E402
 from estimators.tdnn.measured_input import measured_records, predict_measured  # noqa: E402
 from fit import fit_tdnn  # noqa: E402
 from jaxengine.recording import engine_for_recording, import_recordings  # noqa: E402
@@ -44,28 +42,6 @@ N_DELAYS = 1000
 STEPS = 300
 
 
-def _repeat(path: str) -> int:
-    """The repeat number at the end of a file name (E5_Half_load_3.txt.gz -> 3)."""
-    m = re.search(r"(\d+)\D*$", Path(path).name.split(".")[0])
-    return int(m.group(1)) if m else 0
-
-
-def split(done):
-    """{state: (train, val, test)} of fired records with at least three repeats."""
-    by_state = defaultdict(list)
-    for r in done:
-        if r.info["motored"] or not np.any(np.asarray(r.result.cycle_valid)):
-            continue
-        by_state[state_of(Path(r.info["file"]))].append(r)
-    out = {}
-    for state, rs in sorted(by_state.items()):
-        if len(rs) < 3 or state.endswith("motored"):  # fuel cut: no firing to learn
-            continue
-        rs = sorted(rs, key=lambda r: _repeat(r.info["file"]))
-        out[state] = (rs[:-2], [rs[-2]], [rs[-1]])
-    return out
-
-
 def main() -> None:
     if not DATA.is_dir():
         raise SystemExit(f"the genset recordings are not at {DATA}")
@@ -73,12 +49,12 @@ def main() -> None:
         cylinders=1, bore_mm=67, stroke_mm=55, conrod_mm=84, compression_ratio=8.5
     )
     done, _ = import_recordings(sorted(DATA.rglob("*.gz")), spec)
-    states = split(done)
+    states = split_records(done, validation=True)
     train = [r for tr, _, _ in states.values() for r in tr]
     val = [r for _, va, _ in states.values() for r in va]
     grid = np.asarray(done[0].result.crank_angle_deg)
     vol = np.asarray(done[0].result.volume)[0]
-    train_cycles = [_valid(r) for r in train]
+    train_cycles = [measured_cycles(r) for r in train]
     train_points = [state_of(Path(r.info["file"])) for r in train]
 
     def ref(r):
@@ -99,42 +75,16 @@ def main() -> None:
         t0 = time.perf_counter()
         model, info = fit_tdnn(recs, N_DELAYS, val_records=vals, steps=STEPS, key=jax.random.key(0))
         variants[name] = (model, info, use_map, time.perf_counter() - t0)
-    rows, pooled, on_map = {}, defaultdict(list), {}
-    for state, (_, _, test) in states.items():
-        r = test[0]
-        p_true = np.asarray(r.result.pressure)[:, 0]
-        preds = {
-            name: predict_measured(model, r.result, reference=ref(r) if use_map else None)
-            for name, (model, _, use_map, _) in variants.items()
+    tests = {state: test[0] for state, (_, _, test) in states.items()}
+    predictions = {
+        name: {
+            state: predict_measured(model, r.result, reference=ref(r) if use_map else None)
+            for state, r in tests.items()
         }
-        on_map[state] = preds["tdnn_on_map"]
-        keep = np.asarray(r.result.cycle_valid)
-        for p in preds.values():
-            keep = keep & np.all(np.isfinite(p), axis=1)
-        if not keep.any():
-            continue
-        t = p_true[keep]
-        base = baseline_scores(
-            t, grid, vol, train_cycles=train_cycles, train_points=train_points, point=state
-        )
-        rows[state] = {
-            "test_file": str(Path(r.info["file"]).relative_to(DATA)),
-            "cycles": int(keep.sum()),
-            **{name: score_cycles(t, p[keep], grid, vol).to_dict() for name, p in preds.items()},
-            **{k: v.to_dict() for k, v in base.items()},
-        }
-        pooled["true"].append(t)
-        for name, p in preds.items():
-            pooled[name].append(p[keep])
-        pooled["B1"].append(np.broadcast_to(ref(r), t.shape))
-        pooled["B0"].append(np.broadcast_to(mean_cycle(train_cycles), t.shape))
-        pooled["record"] += [state] * len(t)
-    true = np.concatenate(pooled["true"])
-    rec = np.array(pooled["record"])
-    overall = {
-        name: score_cycles(true, np.concatenate(pooled[name]), grid, vol, rec).to_dict()
-        for name in (*variants, "B0", "B1")
+        for name, (model, _, use_map, _) in variants.items()
     }
+    b1 = {state: ref(r) for state, r in tests.items()}
+    rows, overall = score_held_out(tests, predictions, grid, vol, mean_cycle(train_cycles), b1)
     res = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",
         "regime": "(a) real records only",
@@ -160,12 +110,7 @@ def main() -> None:
     }
     OUT.write_text(json.dumps(res, indent=2))
     print(json.dumps({k: v for k, v in res.items() if k != "states"}, indent=1))
-    _figure(states, on_map, ref, grid)
-
-
-def _valid(r) -> np.ndarray:
-    p = np.asarray(r.result.pressure)[:, 0]
-    return p[np.asarray(r.result.cycle_valid) & np.all(np.isfinite(p), axis=1)]
+    _figure(states, predictions["tdnn_on_map"], ref, grid)
 
 
 def _figure(states, predicted, ref, grid) -> None:

@@ -38,11 +38,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from import_real import DATA, state_of  # noqa: E402
-from tdnn_real import _valid, split  # noqa: E402
+from real_split import measured_cycles, score_held_out, split_records  # noqa: E402
 
 import jaxengine as je  # noqa: E402
-from estimators.baselines import baseline_scores, map_mean_cycle, mean_cycle  # noqa: E402
-from estimators.cycle_scores import score_cycles  # noqa: E402
+from estimators.baselines import map_mean_cycle, mean_cycle  # noqa: E402
 from estimators.tdnn.measured_input import measured_records, predict_measured  # noqa: E402
 from fit import fit_tdnn  # noqa: E402
 from fit.tdnn.fine_tune import fine_tune_tdnn  # noqa: E402
@@ -137,14 +136,14 @@ def main() -> None:
 def run(spec, done, import_s, twin=None) -> None:
     """The protocol on the imported records `done`; `twin`: a twin TOML an earlier run
     identified from the same training records (else `jaxengine fit twin` makes it)."""
-    states = split(done)
+    states = split_records(done, validation=True)
     train = [r for tr, _, _ in states.values() for r in tr]
     val = [r for _, va, _ in states.values() for r in va]
     test_files = {r.info["file"] for _, _, te in states.values() for r in te}
     motored = [r for r in done if r.info["motored"] and r.info["file"] not in test_files]
     grid = np.asarray(done[0].result.crank_angle_deg)
     vol = np.asarray(done[0].result.volume)[0]
-    train_cycles = [_valid(r) for r in train]
+    train_cycles = [measured_cycles(r) for r in train]
     train_points = [state_of(Path(r.info["file"])) for r in train]
     real = [seg[:2] for r in train for seg in measured_records(r.result)]
     real_val = [seg[:2] for r in val for seg in measured_records(r.result)]
@@ -169,39 +168,13 @@ def run(spec, done, import_s, twin=None) -> None:
     m, info = fine_tune_tdnn(mb, real, val_records=real_val, steps=STEPS, key=jax.random.key(0))
     models["c_twin_then_real"] = (m, info, time.perf_counter() - t)
 
-    rows, pooled = {}, defaultdict(list)
-    for state, (_, _, test) in states.items():
-        r = test[0]
-        p_true = np.asarray(r.result.pressure)[:, 0]
-        preds = {name: predict_measured(model, r.result) for name, (model, _, _) in models.items()}
-        keep = np.asarray(r.result.cycle_valid)
-        for p in preds.values():
-            keep = keep & np.all(np.isfinite(p), axis=1)
-        if not keep.any():
-            continue
-        tr = p_true[keep]
-        base = baseline_scores(
-            tr, grid, vol, train_cycles=train_cycles, train_points=train_points, point=state
-        )
-        rows[state] = {
-            "test_file": str(Path(r.info["file"]).relative_to(DATA)),
-            "cycles": int(keep.sum()),
-            **{name: score_cycles(tr, p[keep], grid, vol).to_dict() for name, p in preds.items()},
-            **{k: v.to_dict() for k, v in base.items()},
-        }
-        pooled["true"].append(tr)
-        for name, p in preds.items():
-            pooled[name].append(p[keep])
-        b1 = map_mean_cycle(train_cycles, train_points, state)[0]
-        pooled["B1"].append(np.broadcast_to(b1, tr.shape))
-        pooled["B0"].append(np.broadcast_to(mean_cycle(train_cycles), tr.shape))
-        pooled["record"] += [state] * len(tr)
-    true = np.concatenate(pooled["true"])
-    rec = np.array(pooled["record"])
-    overall = {
-        name: score_cycles(true, np.concatenate(pooled[name]), grid, vol, rec).to_dict()
-        for name in (*models, "B0", "B1")
+    tests = {state: test[0] for state, (_, _, test) in states.items()}
+    predictions = {
+        name: {state: predict_measured(model, r.result) for state, r in tests.items()}
+        for name, (model, _, _) in models.items()
     }
+    b1 = {state: map_mean_cycle(train_cycles, train_points, state)[0] for state in tests}
+    rows, overall = score_held_out(tests, predictions, grid, vol, mean_cycle(train_cycles), b1)
     res = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",
         "load_average": os.getloadavg()[0],

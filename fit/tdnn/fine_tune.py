@@ -22,18 +22,16 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
 from estimators import TDNN
 from fit.tdnn.least_squares import (
     TDNNFit,
+    adam_refine,
     check_records,
     evaluate_r2,
     least_squares_tdnn,
     tdnn_loss,
-    windows,
 )
-from fit.training.loop import train
 
 
 def _linear(model: TDNN):
@@ -132,7 +130,7 @@ def fine_tune_tdnn(
         info.kept, round(info.val_r2, 3)
         ```
     """
-    k, lead = model.n_delays, model.lead
+    k = model.n_delays
     check_records(records, k, "records")
     check_records(val_records, k, "val_records")
     _linear(model)  # a network with a linear prior
@@ -152,24 +150,19 @@ def fine_tune_tdnn(
         tuned, lam, score_ls, kept = model, float("inf"), score0, "pretrained"
     if steps <= 0:
         return tuned, TDNNFit(lam, score_ls, score_ls, None, kept)
-    data = windows(records, k, lead, window)
-    val_data = windows(val_records, k, lead, window)
-    bs = None if batch_size is None else min(batch_size, data["x"].shape[0])
-    trained, report = train(
+    trained, report, score = adam_refine(
         tuned,
         tdnn_loss,
-        data,
-        optimizer=optax.adam(learning_rate),
+        records,
+        val_records,
+        window=window,
         steps=steps,
-        batch_size=bs,
-        val_data=val_data,
-        val_every=max(1, min(25, steps)),
-        patience=8,
+        batch_size=batch_size,
+        learning_rate=learning_rate,
         key=jax.random.key(0) if key is None else key,
         progress=False,
         description=f"TDNN fine-tune K={k}",
     )
-    score = evaluate_r2(trained, val_records)
     if score > score_ls:
         return trained, TDNNFit(lam, score_ls, score, report, "trained")
     return tuned, TDNNFit(lam, score_ls, score_ls, report, kept)

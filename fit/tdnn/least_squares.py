@@ -294,10 +294,57 @@ def fit_tdnn(
     model, lam, score_ls = least_squares_tdnn(records, c, val_records=val, ridge=ridge, key=k_init)
     if steps <= 0:
         return model, TDNNFit(lam, score_ls, score_ls, None, "least_squares")
-    data = windows(records, c.n_delays, c.lead, window)
-    val_data = windows(val, c.n_delays, c.lead, window)
-    bs = None if batch_size is None else min(batch_size, data["x"].shape[0])
     loss = tdnn_loss if peak_weight <= 0 else peak_weighted_loss(peak_weight)
+    trained, report, score = adam_refine(
+        model,
+        loss,
+        records,
+        val,
+        window=window,
+        steps=steps,
+        batch_size=batch_size,
+        learning_rate=learning_rate,
+        key=k_train,
+        progress=progress,
+        description=f"TDNN K={c.n_delays}",
+    )
+    if score >= score_ls or peak_weight > 0:
+        return trained, TDNNFit(lam, score_ls, score, report, "trained")
+    return model, TDNNFit(lam, score_ls, score_ls, report, "least_squares")
+
+
+def adam_refine(
+    model: TDNN,
+    loss,
+    records: Sequence[Record],
+    val_records: Sequence[Record],
+    *,
+    window: int,
+    steps: int,
+    batch_size: int | None,
+    learning_rate: float,
+    key,
+    progress: bool,
+    description: str,
+) -> tuple[TDNN, TrainReport, float]:
+    """Adam on `loss` over the records' windows from `model`, stopped early on the validation
+    records' loss (every 25 steps, patience 8): (trained model, report, validation R2).
+
+    !!! example
+        ```python
+        import jax, numpy as np
+        from estimators import TDNN, tdnn_config
+        from fit.tdnn.least_squares import adam_refine, tdnn_loss
+        x = np.sin(np.linspace(0, 40, 400)); rec = [(x, np.roll(x, 3))]
+        m = TDNN(tdnn_config(8, hidden=4), key=jax.random.key(0))
+        m, report, r2 = adam_refine(m, tdnn_loss, rec, rec, window=64, steps=20,
+                                    batch_size=None, learning_rate=1e-3,
+                                    key=jax.random.key(1), progress=False, description="demo")
+        ```
+    """
+    data = windows(records, model.n_delays, model.lead, window)
+    val_data = windows(val_records, model.n_delays, model.lead, window)
+    bs = None if batch_size is None else min(batch_size, data["x"].shape[0])
     trained, report = train(
         model,
         loss,
@@ -308,14 +355,11 @@ def fit_tdnn(
         val_data=val_data,
         val_every=max(1, min(25, steps)),
         patience=8,
-        key=k_train,
+        key=key,
         progress=progress,
-        description=f"TDNN K={c.n_delays}",
+        description=description,
     )
-    score = evaluate_r2(trained, val)
-    if score >= score_ls or peak_weight > 0:
-        return trained, TDNNFit(lam, score_ls, score, report, "trained")
-    return model, TDNNFit(lam, score_ls, score_ls, report, "least_squares")
+    return trained, report, evaluate_r2(trained, val_records)
 
 
 def evaluate_r2(model: TDNN, records: Sequence[Record]) -> float:

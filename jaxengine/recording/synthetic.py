@@ -15,6 +15,34 @@ from jaxengine.sensors import wheel_pattern
 from jaxengine.simulator.spec import EngineSpec
 
 
+def spec_cycle(spec: EngineSpec, heat_j: float, speed_rpm: float) -> tuple[np.ndarray, np.ndarray]:
+    """A synthetic fired cycle of `spec`'s geometry (`jaxengine.analysis.synthetic_cycle`,
+    0.95 bar at IVC) on a 0.1-deg grid: (crank angle deg from firing TDC, pressure Pa).
+
+    !!! example
+        ```python
+        import jaxengine as je
+        from jaxengine.recording.synthetic import spec_cycle
+        angle, pressure = spec_cycle(je.presets.get("si-1cyl"), heat_j=300.0, speed_rpm=1500.0)
+        angle.shape        # (7200,)
+        ```
+    """
+    g = spec.geometry
+    fine = np.arange(-360.0, 360.0, 0.1)
+    tr = synthetic_cycle(
+        fine,
+        bore=float(g.bore),
+        stroke=float(g.stroke),
+        conrod=float(g.conrod),
+        compression_ratio=float(g.compression_ratio),
+        pin_offset=float(g.pin_offset),
+        heat_j=heat_j,
+        speed_rpm=speed_rpm,
+        p_ivc_pa=0.95e5,
+    )
+    return fine, np.asarray(tr["pressure"])
+
+
 def synthetic_recording(
     spec: EngineSpec,
     path: str | os.PathLike | None = None,
@@ -51,27 +79,15 @@ def synthetic_recording(
         rec["wheel_v"].shape        # (10000,)
         ```
     """
-    g = spec.geometry
     rng = np.random.default_rng(seed)
     t = np.arange(int(round(duration_s * rate_hz))) / rate_hz
     w = 6.0 * speed_rpm  # deg/s
     period = 720.0 / w
     # crank angle: uniform speed with a once-per-cycle ripple, starting 100 deg before a TDC
     theta = -100.0 + w * t - ripple * w * period / (2 * np.pi) * np.sin(2 * np.pi * t / period)
-    fine = np.arange(-360.0, 360.0, 0.1)
-    tr = synthetic_cycle(
-        fine,
-        bore=float(g.bore),
-        stroke=float(g.stroke),
-        conrod=float(g.conrod),
-        compression_ratio=float(g.compression_ratio),
-        pin_offset=float(g.pin_offset),
-        heat_j=heat_j,
-        speed_rpm=speed_rpm,
-        p_ivc_pa=0.95e5,
-    )
+    fine, fine_pressure = spec_cycle(spec, heat_j, speed_rpm)
     cycle_angle = (theta + 360.0) % 720.0 - 360.0
-    p = np.interp(cycle_angle, fine, np.asarray(tr["pressure"]))
+    p = np.interp(cycle_angle, fine, fine_pressure)
     pat = wheel_pattern(wheel)
     pitch = float(pat.pitch_deg)
     positions = int(round(360.0 / pitch))

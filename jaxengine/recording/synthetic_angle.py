@@ -9,7 +9,7 @@ import os
 
 import numpy as np
 
-from jaxengine.analysis import synthetic_cycle
+from jaxengine.recording.synthetic import spec_cycle
 from jaxengine.simulator.spec import EngineSpec
 
 
@@ -51,26 +51,14 @@ def write_angle_recording(
         out["pressure_pa"].shape        # (3, 1440)
         ```
     """
-    g = spec.geometry
     rng = np.random.default_rng(seed)
     if window_deg is None:
         angle = start_deg + np.arange(int(round(720.0 / step_deg))) * step_deg
     else:
         angle = np.arange(window_deg[0], window_deg[1] + 0.5 * step_deg, step_deg)
-    fine = np.arange(-360.0, 360.0, 0.1)
-    tr = synthetic_cycle(
-        fine,
-        bore=float(g.bore),
-        stroke=float(g.stroke),
-        conrod=float(g.conrod),
-        compression_ratio=float(g.compression_ratio),
-        pin_offset=float(g.pin_offset),
-        heat_j=heat_j,
-        speed_rpm=speed_rpm,
-        p_ivc_pa=0.95e5,
-    )
+    fine, fine_pressure = spec_cycle(spec, heat_j, speed_rpm)
     true = (angle - tdc_file_deg + 360.0) % 720.0 - 360.0
-    p = np.interp(true, fine, np.asarray(tr["pressure"]), period=720.0)
+    p = np.interp(true, fine, fine_pressure, period=720.0)
     cycles = p[None] * (1.0 + 0.01 * rng.standard_normal((n_cycles, 1)))
     scale = {"bar": 1e-5, "Pa": 1.0}[unit]
     written = (
