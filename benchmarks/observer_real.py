@@ -46,7 +46,7 @@ from real_split import measured_cycles, score_held_out, split_records  # noqa: E
 
 import jaxengine as je  # noqa: E402
 from estimators.baselines import mean_cycle  # noqa: E402
-from estimators.observer.records import observe_records, record_intake_pressure  # noqa: E402
+from estimators.observer.records import observe_records, on_the_map, record_intake_pressure  # noqa: E402
 from fit.wiebe.record_map import record_wiebe_map  # noqa: E402
 from jaxengine.recording import engine_for_recording, import_recordings  # noqa: E402
 
@@ -148,9 +148,10 @@ def main(engine: str | None, preset: bool) -> None:
 
     def on_map(state, keep, kept, b1_state):
         # B1 plus the observer's deviation from its own mean over this record's cycles (no
-        # measured pressure enters), as the TDNN "on the map" does.
+        # measured pressure enters), as `jaxengine observe --reference map` writes it.
+        ok = np.ones(int(keep.sum()), bool)
         return {
-            f"{n}_on_map": b1_state[None] + (kept[n] - kept[n].mean(0)[None])
+            f"{n}_on_map": on_the_map(kept[n], ok, b1_state)
             for n in ("observer", "observer_online")
             if n in kept
         }

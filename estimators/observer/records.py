@@ -201,3 +201,23 @@ def observe_records(
         p[~covered] = np.nan
         out.append(p[: int(np.shape(r.pressure)[0])])
     return out
+
+
+def on_the_map(observer, valid, reference) -> np.ndarray:
+    """The map's cycle `reference` [n_angles] plus the observer's per-cycle deviation from its
+    mean over the valid, finite cycles of one record (Pa, [n_cycles, n_angles]); all NaN
+    where the record has no such cycle.
+
+    !!! example
+        ```python
+        import numpy as np
+        from estimators.observer.records import on_the_map
+        obs = np.array([[1.0, 2.0], [3.0, 4.0], [np.nan, 0.0]])
+        on_the_map(obs, np.array([True, True, True]), np.array([10.0, 10.0])).tolist()
+        # [[9.0, 9.0], [11.0, 11.0], [nan, 7.0]]
+        ```
+    """
+    ok = np.asarray(valid, bool) & np.all(np.isfinite(observer), axis=1)
+    if not ok.any():
+        return np.full(np.shape(observer), np.nan)
+    return np.asarray(reference)[None] + observer - observer[ok].mean(axis=0)[None]

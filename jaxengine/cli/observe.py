@@ -84,6 +84,12 @@ def observe(
         help="Imported records: accept records whose TDC or gain is not calibrated "
         "(pressure_true in V).",
     ),
+    reference: str = typer.Option(
+        "map",
+        "--reference",
+        help="Imported records: map (the design point's mean measured cycle plus the observer's "
+        "per-cycle deviation from its own record mean) or none (the observer's pressure).",
+    ),
 ):
     """Estimate cylinder pressure, speed and heat release from the tooth edge times; flag
     misfires per cylinder (paper 000's Luenberger sliding-mode observer).
@@ -94,7 +100,8 @@ def observe(
     that alone). A cycle whose estimate is not finite over the whole cycle has `valid = 0` and
     its reason in `invalid_reason`. Imported records (`jaxengine import`): `jaxengine observe
     --data test.h5 --design train.h5 --engine genset-196 --out pred.h5` writes the per-cycle
-    prediction file of every `predict` verb.
+    prediction file of every `predict` verb; by default (`--reference map`) its pressure is the
+    design point's mean cycle plus the observer's per-cycle deviation, scored beside B0 and B1.
     """
     with one_line_errors(KeyError):
         from jaxengine.cli.measured_data import load_measured
@@ -112,6 +119,7 @@ def observe(
                 uncalibrated=uncalibrated,
                 online=online,
                 mode=mode,
+                reference=reference,
             )
             return
         if len(data) > 1:

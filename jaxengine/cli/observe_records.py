@@ -6,6 +6,14 @@ Each `--design` file is one operating point of the map: its calibrated records' 
 (`fit.identify_wiebe` on their pressure) averaged, at their mean speed and the intake pressure
 their pressure at IVC implies. A record is observed at its own mean crank speed and at
 `--intake-pressure` (default: the design's, when there is one design point).
+
+With `--reference map` (the default) the prediction is the engine map's cycle, the mean
+measured cycle of the design point nearest the records' intake pressure (B1), plus the
+observer's per-cycle deviation from its own mean over the record: the map knows the mean cycle
+better than the crank model does, the observer tells this cycle from the mean one. No pressure
+of the observed records enters. `--reference none` gives the observer's own pressure;
+`pressure_observer` holds it in either case. The summary line scores both baselines on the same
+cycles: B0, the mean cycle of all design files, and B1.
 """
 
 from __future__ import annotations
@@ -39,8 +47,18 @@ def _spec(engine: str | None):
     return je.load_spec(engine)
 
 
+def _mean_cycle(results) -> np.ndarray:
+    """The mean of the valid, finite calibrated cycles (Pa) [n_angles] of cylinder 1."""
+    cycles = []
+    for r in results:
+        p = np.asarray(r.pressure, np.float64)[:, 0]
+        cycles.append(p[np.asarray(r.cycle_valid, bool) & np.all(np.isfinite(p), axis=1)])
+    return np.concatenate(cycles).mean(axis=0)
+
+
 def _design(paths, spec):
-    """(the map, the design points' intake pressures (bar), their mean speed (rpm))."""
+    """(the map, the design points' intake pressures (bar), their mean speed (rpm), their mean
+    measured cycles [n_points, n_angles] (Pa), in the map's order)."""
     from estimators.observer.records import record_intake_pressure
     from fit.wiebe.record_map import record_wiebe_map
 
@@ -71,7 +89,8 @@ def _design(paths, spec):
         )
     speed = float(np.mean([np.nanmean(r.mean_speed_rpm) for g in groups for r in g]))
     law = record_wiebe_map(spec, [groups[i] for i in order], [speed], pins[order])
-    return law, pins[order], speed
+    means = np.stack([_mean_cycle(groups[i]) for i in order])
+    return law, pins[order], speed, means
 
 
 def observe_records_file(
@@ -84,10 +103,11 @@ def observe_records_file(
     uncalibrated: bool,
     online: bool,
     mode: str,
+    reference: str = "map",
 ) -> None:
     """Write the per-cycle prediction file of the observer on the records of `data`."""
     import jaxengine as je
-    from estimators.observer.records import observe_records
+    from estimators.observer.records import observe_records, on_the_map
     from jaxengine.cli.prediction_file import write_prediction
     from jaxengine.cli.progress import working
 
@@ -101,10 +121,19 @@ def observe_records_file(
         entries += m[1]
     if not entries:
         raise ValueError(f"--data {data[0]}: no records")
+    if reference not in ("map", "none"):
+        raise ValueError(f"--reference {reference}: give map or none")
     calibrated = check_calibrated(entries, uncalibrated=uncalibrated)
     spec = _spec(engine)
     with working(f"identify the law on {plural(len(design), 'design file')}"):
-        law_map, pins, _ = _design(design, spec)
+        law_map, pins, _, design_means = _design(design, spec)
+    n_angles = int(np.shape(entries[0].result.crank_angle_deg)[0])
+    if reference == "map" and design_means.shape[1] != n_angles:
+        raise ValueError(
+            f"--reference map: the design records have {design_means.shape[1]} crank angles per "
+            f"cycle, the records {n_angles}; import both with the same --step-deg, or give "
+            "--reference none"
+        )
     if intake_pressure is None:
         if pins.size > 1:
             raise ValueError(
@@ -126,12 +155,15 @@ def observe_records_file(
             offline=not online,
             mode=mode,
         )
-    cols = {k: [] for k in ("true", "pred", "valid", "record")}
+    b1 = design_means[int(np.argmin(np.abs(pins - intake_pressure)))]
+    cols = {k: [] for k in ("true", "pred", "observer", "valid", "record")}
     theta = vol = None
     for i, (e, p) in enumerate(zip(entries, pred)):
         theta, vol, t, valid = record_cycles(e, 0, calibrated=calibrated)
+        p = np.asarray(p, np.float64)
         cols["true"].append(t)
-        cols["pred"].append(p)
+        cols["observer"].append(p)
+        cols["pred"].append(p if reference == "none" else on_the_map(p, valid, b1))
         cols["valid"].append(valid)
         cols["record"].append(np.full(len(t), i))
     cat = {k: np.concatenate(v) for k, v in cols.items()}
@@ -151,12 +183,44 @@ def observe_records_file(
             "intake_pressure_bar": float(intake_pressure),
             "offline": int(not online),
             "mode": mode,
+            "reference": reference,
         },
         unit_true="Pa" if calibrated else "V",
+        extra={"pressure_observer": cat["observer"]},
     )
     ok = fields["cycle_valid"].astype(bool)
-    score = ""
+    typer.echo(f"{out}: {ok.size} cycles, {int(ok.sum())} estimated")
     if calibrated and ok.any():
-        err = np.abs(fields["pmax_pred"] - fields["pmax_true"])[ok] / fields["pmax_true"][ok]
-        score = f"; peak-pressure error median {100 * np.median(err):.1f} %"
-    typer.echo(f"{out}: {ok.size} cycles, {int(ok.sum())} estimated{score}")
+        typer.echo(
+            _summary(
+                cat["true"][ok],
+                cat["pred"][ok],
+                design_means.mean(0),
+                b1,
+                theta,
+                vol,
+                cat["record"][ok],
+            )
+        )
+
+
+def _summary(true, pred, b0, b1, theta, vol, record) -> str:
+    """One line: the prediction's median peak-pressure and IMEP errors and its cycle-resolved
+    skill, beside B0 and B1 on the same cycles."""
+    from estimators.cycle_scores import score_cycles
+
+    s = {
+        name: score_cycles(true, p, theta, vol, record)
+        for name, p in (
+            ("pred", pred),
+            ("B0", np.broadcast_to(b0, true.shape)),
+            ("B1", np.broadcast_to(b1, true.shape)),
+        )
+    }
+    return (
+        f"peak-pressure error median {100 * s['pred'].pmax_error:.1f} % (B0 "
+        f"{100 * s['B0'].pmax_error:.1f} %, B1 {100 * s['B1'].pmax_error:.1f} %), IMEP "
+        f"{100 * s['pred'].imep_error:.1f} % (B0 {100 * s['B0'].imep_error:.1f} %, B1 "
+        f"{100 * s['B1'].imep_error:.1f} %), R2 {s['pred'].r2:.3f} (B1 {s['B1'].r2:.3f}), skill "
+        f"peak {s['pred'].skill_pmax:.2f}, IMEP {s['pred'].skill_imep:.2f}"
+    )

@@ -73,3 +73,28 @@ def test_observe_refuses_uncalibrated_records(files, tmp_path):
         "observe", "--data", files["test"], "--engine", "genset-196", "--out", tmp_path / "x.h5"
     )
     assert r.exit_code == 1 and "--design" in r.output, r.output
+
+
+def test_observe_on_the_map_adds_the_observer_deviation_to_the_design_mean(files, tmp_path):
+    base = ["observe", "--data", files["test"], "--design", files["design"], "--online"]
+    outs = {ref: tmp_path / f"{ref}.h5" for ref in ("map", "none")}
+    for ref, out in outs.items():
+        r = _cli(*base, "--engine", "genset-196", "--reference", ref, "--out", out)
+        assert r.exit_code == 0, r.output
+        assert "B0" in r.output and "B1" in r.output and "skill" in r.output, r.output
+    design = je.io.load(files["design"]).result
+    p_design = np.asarray(design.pressure)[0, :, 0]
+    b1 = p_design[np.asarray(design.cycle_valid)[0]].mean(axis=0)
+    with h5py.File(outs["map"]) as f, h5py.File(outs["none"]) as g:
+        assert f.attrs["reference"] == "map" and g.attrs["reference"] == "none"
+        observer = g["pressure_pred"][...]
+        np.testing.assert_array_equal(f["pressure_observer"][...], observer)
+        on_map, rec = f["pressure_pred"][...], f["record"][...]
+        valid = g["cycle_valid"][...].astype(bool)
+    for i in np.unique(rec):
+        # per record: the design mean plus the observer's deviation from its own record mean
+        ok = (rec == i) & valid
+        dev = observer[rec == i] - observer[ok].mean(axis=0)
+        np.testing.assert_allclose(on_map[rec == i], b1[None] + dev, rtol=1e-12, atol=1e-6)
+    r = _cli(*base, "--engine", "genset-196", "--reference", "mean", "--out", tmp_path / "x.h5")
+    assert r.exit_code == 1 and "--reference mean" in r.output, r.output
