@@ -321,6 +321,22 @@ def headlines() -> list[Headline]:
             "lolimot",
         )
     )
+    lrr = load("lolimot_real")["overall"]
+    lo, lb = lrr["lolimot"], lrr["B1"]
+    h.append(
+        Headline(
+            "LOLIMOT MFB50 on real genset test cycles, speed only: median abs. error / RMSE / skill "
+            f"(deg; B1: {num(lb['median_abs_deg'], 2)} / {num(lb['rmse_deg'], 2)})",
+            f"{num(lo['median_abs_deg'], 2)} / {num(lo['rmse_deg'], 2)} / "
+            f"{num(lo['skill_mfb50'], 2)}",
+            "≤ 1.5, < B1 / < B1 / ≥ 0.5",
+            lo["median_abs_deg"] <= 1.5
+            and lo["median_abs_deg"] < lb["median_abs_deg"]
+            and lo["rmse_deg"] < lb["rmse_deg"]
+            and lo["skill_mfb50"] >= 0.5,
+            "lolimot",
+        )
+    )
     ls = load("lolimot_speed")
     h.append(
         Headline(
@@ -2219,6 +2235,59 @@ LOLI_CASES = [
 ]
 
 
+def _lolimot_real_section(d: dict) -> str:
+    """The sensor on the genset's held-out real records, beside B0 and B1."""
+    s = ["## On real cycles: the genset recordings against the spark map\n"]
+    s.append(
+        f"`benchmarks/lolimot_real.py`: {d['train_records']} imported records train "
+        f"(`{d['command']}`), the last repeat of each of {d['test_records']} fuel-and-load "
+        f"states is scored ({d['test_cycles_estimated']} of {d['test_cycles_labelled']} "
+        "labelled cycles estimated). Labels: R&W MFB50 of the calibrated measured pressure; input: "
+        "the flywheel speed alone (a single-cylinder record has no intake pressure). B0: the mean "
+        "MFB50 of all training cycles; B1: that of the same state's training cycles, what a spark "
+        "map gives. *On the map*: B1 plus the sensor's per-cycle deviation from its own mean over "
+        "the record, as the observer's `--reference map` (not an option of `predict lolimot`).\n"
+    )
+    names = [("lolimot", "LOLIMOT (`predict lolimot`)"), ("lolimot_on_map", "LOLIMOT on the map"),
+             ("B0", "B0"), ("B1", "B1")]  # fmt: skip
+    o = d["overall"]
+    s.append(
+        table(
+            ["", "RMSE (deg)", "median |err| (deg)", "p95 |err| (deg)", "skill"],
+            [
+                [label, num(o[k]["rmse_deg"], 2), num(o[k]["median_abs_deg"], 2),
+                 num(o[k]["p95_abs_deg"], 1), num(o[k]["skill_mfb50"], 2)]
+                for k, label in names
+            ],
+        )  # fmt: skip
+    )
+    s.append(
+        "Targets: MFB50 ≤ 1.5° per cycle: "
+        f"{met(o['lolimot']['median_abs_deg'] <= 1.5)}; beats B1 in RMSE and median: "
+        f"{met(o['lolimot']['rmse_deg'] < o['B1']['rmse_deg'] and o['lolimot']['median_abs_deg'] < o['B1']['median_abs_deg'])}; "
+        f"skill ≥ 0.5: {met(o['lolimot']['skill_mfb50'] >= 0.5)}. The genset's cycle-to-cycle "
+        "spread of MFB50 is large (B1's RMSE is the spread about the state's mean): the sensor "
+        "follows the cycles (skill) but its level per record is off by a few degrees, which the "
+        "map corrects.\n"
+    )
+    rows = []
+    for st, r in d["states"].items():
+        if "lolimot" not in r:
+            continue
+        rows.append([st, str(r["cycles"]), num(r["lolimot"]["median_abs_deg"], 2),
+                     num(r["lolimot_on_map"]["median_abs_deg"], 2),
+                     num(r["B1"]["median_abs_deg"], 2), num(r["lolimot"]["skill_mfb50"], 2)])  # fmt: skip
+    s.append(table(["state", "cycles", "LOLIMOT", "on the map", "B1", "skill"], rows))
+    s.append(
+        f"Import {num(d['import_s'], 0)} s, training {num(d['train_s'], 0)} s, prediction "
+        f"{num(d['predict_s'], 0)} s (each through the command line, load average "
+        f"{num(d['load_average'], 1)}).\n"
+    )
+    s.append(figure("lolimot_real.png", "LOLIMOT MFB50 on the held-out genset records"))
+    s.append(source("lolimot_real"))
+    return "\n".join(s)
+
+
 def page_lolimot() -> str:
     d = load("lolimot_protocol")
     p = d["protocol"]
@@ -2337,6 +2406,8 @@ def page_lolimot() -> str:
         )
     )
     s.append(source("lolimot_protocol_true_crank"))
+
+    s.append(_lolimot_real_section(load("lolimot_real")))
 
     ls = load("lolimot_speed")
     s.append("## Inference speed\n")
