@@ -2255,8 +2255,13 @@ def _lolimot_real_section(d: dict) -> str:
         table(
             ["", "RMSE (deg)", "median |err| (deg)", "p95 |err| (deg)", "skill"],
             [
-                [label, num(o[k]["rmse_deg"], 2), num(o[k]["median_abs_deg"], 2),
-                 num(o[k]["p95_abs_deg"], 1), num(o[k]["skill_mfb50"], 2)]
+                [
+                    label,
+                    num(o[k]["rmse_deg"], 2),
+                    num(o[k]["median_abs_deg"], 2),
+                    num(o[k]["p95_abs_deg"], 1),
+                    num(o[k]["skill_mfb50"], 2),
+                ]
                 for k, label in names
             ],
         )  # fmt: skip
