@@ -22,13 +22,15 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.flatten_util import ravel_pytree
 
 import jaxengine as je
 from fit.data import require, result_and_ops, with_op_axis
 from fit.training.progress import as_progress
 from fit.wiebe.law import WiebeFit, fraction_angle
-from jaxengine.reduced.closed_cycle import ClosedCycle, angle_tables, pressure_trace
-from jaxengine.reduced.pressure_crank import simulate_crank, throw_tables
+from fit.wiebe.speed_problem import SpeedProblem, lm_step_all, model_pressures
+from jaxengine.reduced.closed_cycle import angle_tables
+from jaxengine.reduced.pressure_crank import throw_tables
 
 
 class SpeedWiebeFit(eqx.Module):
@@ -50,17 +52,6 @@ def _reference_runs(spec, ops, keys, n_cycles, step_deg):
             spec, o, n_cycles=n_cycles, key=k, step_deg=step_deg, output_step_deg=step_deg
         )
     )(ops, keys)
-
-
-def _own_to_flat(p_own, shifts, i0, i1):
-    """[n_cyc, n_cyl, S] own axes -> [i1 - i0 + 1, n_cyl] on cylinder 1's axis (static shifts)."""
-    n_cyc, n_cyl, s = p_own.shape
-    cols = []
-    for c in range(n_cyl):
-        flat = p_own[:, c].reshape(-1)
-        start = i0 - shifts[c]
-        cols.append(jax.lax.dynamic_slice_in_dim(flat, start, i1 - i0 + 1))
-    return jnp.stack(cols, -1)
 
 
 def identify_wiebe_from_speed(
@@ -184,68 +175,31 @@ def identify_wiebe_from_speed(
     weight = 1.0 / jnp.broadcast_to(jnp.asarray(noise_rad_s, float), (len(signals),))
     rotor = spec.dynamometer.inertia
 
-    def model_pressure(o_data, x):
-        """Own-axis pressure [n_cyc, n_cyl, s] of one operating point from parameters x."""
-        p_ref, mass, resid, om, pim, tim, e_ref = o_data[:7]
-        p_ivc = p_ref[:, :, i_ivc]
-
-        def trace(xi, m_i, r_i, om_i, p0):
-            cyc = ClosedCycle(
-                theta=th_c,
-                volume=vol,
-                dvolume=dvol,
-                wall_area=wall,
-                motored_ratio=ratio,
-                mass=m_i,
-                residual=r_i,
-                omega=om_i,
-                intake_pressure=pim,
-                intake_temperature=tim,
-                twist=jnp.zeros_like(th_c),
-                substeps=1,
-            )
-            prm = jnp.stack([xi[0], jnp.exp(xi[1]), xi[2], xi[3], 0.0 * xi[0]])
-            return pressure_trace(spec, cyc, prm, p0)
-
-        om_b = jnp.broadcast_to(om[:, None], mass.shape)
-        energy = e_ref * x[..., 3]
-        xx = jnp.stack([x[..., 0], x[..., 1], x[..., 2], energy], -1)
-        closed = jax.vmap(jax.vmap(trace))(xx, mass, resid, om_b, p_ivc)
-        ratio_evo = closed[..., -1] / p_ref[:, :, i_evo]
-        p = p_ref * (1 + blend * (ratio_evo[..., None] - 1))
-        return p.at[:, :, i_ivc : i_evo + 1].set(closed)
-
-    def residual(y, o_data, meas_o, fric_o, load_o):
-        p_own = model_pressure(o_data, y["x"])
-        p_flat = _own_to_flat(p_own, shifts, i0, i1)
-        fr_steps = jnp.repeat(fric_o[cyc_idx[:-1]][:, None], n_cyl, 1)
-        case = _Case(
-            lever=lever,
-            lever_rate=lever_rate,
-            pressure=p_flat,
-            friction=fr_steps,
-            cycle=cyc_idx,
-            rotor=rotor,
-            step_deg=step_deg,
-        )
-        ref_m = spec.crank.load_mass
-        twist0 = 1e-4 * y["twist"] * (jnp.arange(n_l) != ref_m)
-        omega0 = meas_o[0, 0] + y["domega"]
-        load = y["load"] if fit_load else load_o
-        omegas = simulate_crank(spec.crank, spec, case, twist0, omega0, load)
-        r_speed = ((omegas[::sub][:, sig_mass] - meas_o) * weight).reshape(-1)
-        x = y["x"]
-        pri = jnp.stack(
-            [
-                (x[..., 0] - o_data[7]) / sig[0],
-                (x[..., 1] - o_data[8]) / sig[1],
-                (x[..., 2] - o_data[9]) / sig[2],
-                (x[..., 3] - 1.0) / sig[3],
-            ],
-            -1,
-        )
-        return jnp.concatenate([r_speed, pri.reshape(-1)])
-
+    problem = SpeedProblem(
+        spec=spec,
+        theta=th_c,
+        volume=vol,
+        dvolume=dvol,
+        wall_area=wall,
+        motored_ratio=ratio,
+        blend=blend,
+        lever=lever,
+        lever_rate=lever_rate,
+        cycle=cyc_idx,
+        sig_mass=sig_mass,
+        weight=weight,
+        prior=sig,
+        rotor=jnp.asarray(rotor, float),
+        i_ivc=i_ivc,
+        i_evo=i_evo,
+        shifts=shifts,
+        i0=i0,
+        i1=i1,
+        sub=sub,
+        step_deg=float(step_deg),
+        fit_load=bool(fit_load),
+        x_shape=(n_cyc, n_cyl, 4),
+    )
     o_data = (
         ref.pressure,
         ref.trapped_mass,
@@ -265,56 +219,26 @@ def identify_wiebe_from_speed(
         "domega": jnp.zeros((n_ops, n_l)),
         "load": load0,
     }
-    from jax.flatten_util import ravel_pytree
-
-    y_one = jax.tree.map(lambda a: a[0], y0)
-    _, unravel = ravel_pytree(y_one)
     flat0 = jax.vmap(lambda y: ravel_pytree(y)[0])(y0)
     args = (o_data, measured, fric, load0)
-
-    def r_flat(v, od, mo, fo, lo):
-        return residual(unravel(v), od, mo, fo, lo)
-
-    def linearised(v, od, mo, fo, lo):
-        """(residual, Jacobian) at v from one forward-mode pass (the residual is its primal)."""
-        jac, r = jax.jacfwd(lambda u: (r_flat(u, od, mo, fo, lo),) * 2, has_aux=True)(v)
-        return r, jac
-
-    def lm_step(v, lam, cost, r, jac, first, od, mo, fo, lo):
-        # r and jac at v come with the state, formed when v was tried: one forward pass with
-        # its tangents per step, not that plus two more passes. `first`: linearise at v only
-        # (the same compiled step starts the state)
-        jtj = jac.T @ jac
-        d = jnp.diag(jtj) + 1e-9
-        step = -jnp.linalg.solve(jtj + lam * jnp.diag(d), jac.T @ r)
-        step = jnp.where(first, 0.0, step)
-        new = v + step
-        r_new, jac_new = linearised(new, od, mo, fo, lo)
-        c_new = jnp.sum(r_new**2)
-        better = first | (jnp.isfinite(c_new) & (c_new < cost))
-        keep = lambda a, b: jnp.where(better, a, b)
-        return (
-            keep(new, v),
-            jnp.where(first, lam, jnp.where(better, lam * 0.3, lam * 10.0)),
-            keep(c_new, cost),
-            keep(r_new, r),
-            keep(jac_new, jac),
-            jnp.where(first, jnp.inf, jnp.max(jnp.abs(step))),
-        )
-
-    # jitted once around the vmap: compiled at the first call, not batched anew at each
-    step_all = eqx.filter_jit(jax.vmap(lm_step, in_axes=(0, 0, 0, 0, 0, None, 0, 0, 0, 0)))
-    n_rows_all = jax.eval_shape(jax.vmap(r_flat), flat0, *args).shape[-1]
-    zeros = jnp.zeros((n_ops, n_rows_all))
-    state = (flat0, jnp.full((n_ops,), 1e-2), jnp.full((n_ops,), jnp.inf), zeros)
-    state += (jnp.zeros((n_ops, n_rows_all, flat0.shape[-1])),)
-    v, lam, cost, r, jac, last_step = step_all(*state, jnp.asarray(True), *args)
+    n_rows_all = jax.eval_shape(jax.vmap(problem.residual), flat0, *args).shape[-1]
+    dtype = flat0.dtype
+    state = (
+        flat0,
+        jnp.full((n_ops,), 1e-2, dtype),
+        jnp.full((n_ops,), jnp.inf, dtype),
+        jnp.zeros((n_ops, n_rows_all), dtype),
+        jnp.zeros((n_ops, n_rows_all, flat0.shape[-1]), dtype),
+    )
+    # one compiled step (module level): the first call only linearises at the start
+    *state, last_step = lm_step_all(problem, tuple(state), jnp.asarray(True), args)
     report_progress = as_progress(progress, "Wiebe from speed")
     for i in range(iterations):
-        v, lam, cost, r, jac, last_step = step_all(v, lam, cost, r, jac, jnp.asarray(False), *args)
+        *state, last_step = lm_step_all(problem, tuple(state), jnp.asarray(False), args)
         if report_progress:
             report_progress(i + 1, iterations)
-    y = jax.vmap(unravel)(v)
+    v, lam, cost, r, jac = state
+    y = jax.vmap(problem.unravel)(v)
     x = y["x"]
     n_rows = measured.shape[1] * measured.shape[2]
     r_final = r[:, :n_rows]  # the residual at v, carried with the state
@@ -327,7 +251,7 @@ def identify_wiebe_from_speed(
         energy_j=energy,
         premixed_fraction=jnp.zeros_like(energy),
     )
-    p_fit = jax.vmap(model_pressure)(o_data, x)[..., ::sub]
+    p_fit = model_pressures(problem, o_data, x)[..., ::sub]
     fitw = WiebeFit(
         wiebe=w,
         mfb10_deg=fraction_angle(spec, w, 0.1),
@@ -353,26 +277,6 @@ def observed_mask(spec, n_cycles, step_deg=1.0, margin_deg=(30.0, 90.0)):
     hi = n_cycles * 720.0 - step_deg
     tdc = np.arange(n_cycles)[:, None] * 720.0 + firing[None, :] + 360.0
     return (tdc - margin_deg[0] >= lo) & (tdc + margin_deg[1] <= hi)
-
-
-class _Case(eqx.Module):
-    lever: jax.Array
-    lever_rate: jax.Array
-    pressure: jax.Array
-    friction: jax.Array
-    cycle: jax.Array
-    rotor: jax.Array
-    step_deg: float = eqx.field(static=True)
-
-    @property
-    def substeps(self):
-        return 1
-
-    @property
-    def pressure_stage(self):
-        """Stage-2 pressure of each step: the next modelled sample (`simulate_crank` reads it;
-        the measured-pressure fit rebuilds the simulator's predictor instead)."""
-        return self.pressure[1:]
 
 
 def pressure_errors(p_fit, p_true, crank_angle_deg):
