@@ -103,6 +103,12 @@ def predict_lolimot(
         "(mfb50_true NaN) instead of refusing them.",
     ),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out."),
+    reference: list[Path] = typer.Option(
+        None,
+        "--reference",
+        help="Imported records: records of the same operating point (repeatable) whose mean "
+        "measured MFB50 (the spark map's value, B1) the sensor's per-cycle deviation is added to.",
+    ),
 ):
     """Estimate MFB50 per operating point, cycle and cylinder; write labels, truth, estimates.
 
@@ -118,7 +124,9 @@ def predict_lolimot(
     file of every `predict` verb (the CLI guide's table: `mfb50_true` R&W of the calibrated
     pressure, `mfb50_pred`, `cycle_valid`, ...), with `mfb50_pred_ma14`, `misfire_filtered` and
     `out_of_region`; records whose TDC or gain was not calibrated are refused unless
-    `--uncalibrated`.
+    `--uncalibrated`. With `--reference design.h5` (records of the same operating point)
+    `mfb50_pred` is their mean MFB50 (B1, what a spark map gives) plus the sensor's per-cycle
+    deviation from its own record mean, `mfb50_sensor` the sensor's own estimate.
 
     Example: `jaxengine predict lolimot --model mfb50.eqx --data test.h5 --out mfb50_pred.h5`
     """
@@ -140,9 +148,13 @@ def predict_lolimot(
             _fail(f"--data {path}: no such file")
     if sensor.speed_only or load_measured(data[0]) is not None:
         try:
-            return predict_records(sensor, model, data, out, uncalibrated=uncalibrated)
+            return predict_records(
+                sensor, model, data, out, uncalibrated=uncalibrated, reference=reference
+            )
         except ValueError as err:
             _fail(str(err))
+    if reference:
+        _fail("--reference: imported records only; a simulated dataset has its true MFB50")
     if len(data) > 1:
         _fail(f"--data {data[1]}: a simulated dataset is predicted alone; one --data")
     src = data[0]

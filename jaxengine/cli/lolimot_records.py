@@ -6,6 +6,7 @@ per-cycle prediction file (`prediction_file`).
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -53,9 +54,80 @@ def check_encoder(sensor: str) -> None:
         )
 
 
-def predict_records(sensor, model: Path, data: list[Path], out: Path, *, uncalibrated: bool):
+def reference_mfb50(paths: list[Path]) -> float:
+    """The mean R&W MFB50 (deg) of the valid cycles of the calibrated imported records of
+    `paths`: the spark map's value at their operating point (B1); ValueError naming the file.
+
+    !!! example
+        ```python
+        import os, tempfile, jaxengine as je
+        from jaxengine.cli.lolimot_records import reference_mfb50
+        from jaxengine.recording import import_recordings, records_dataset, synthetic_recording
+        spec = je.presets.get("si-1cyl")
+        d = tempfile.mkdtemp()
+        synthetic_recording(spec, path=os.path.join(d, "run.txt"), duration_s=0.4, heat_j=400.0)
+        done, _ = import_recordings([os.path.join(d, "run.txt")], spec)
+        je.io.save(os.path.join(d, "ref.h5"), records_dataset(done, spec))
+        round(reference_mfb50([os.path.join(d, "ref.h5")]))
+        ```
+    """
+    from jaxengine.cli.measured_data import load_measured
+    from jaxengine.cli.prediction_file import cycle_labels
+
+    labels = []
+    for path in paths:
+        m = load_measured(path)
+        if m is None:
+            raise ValueError(f"--reference {path}: not imported records (`jaxengine import`)")
+        for e in m[1]:
+            if e.problem:
+                raise ValueError(
+                    f"--reference {e.name}: {e.problem}; the map value is the MFB50 of the "
+                    "calibrated pressure: re-import it calibrated or leave it out"
+                )
+            th, v, p, valid = record_cycles(e, 0)
+            mfb = cycle_labels(p, th, v)["mfb50"][valid]
+            labels.append(mfb[np.isfinite(mfb)])
+    cat = np.concatenate(labels) if labels else np.zeros(0)
+    if cat.size == 0:
+        raise ValueError(f"--reference {paths[0]}: no valid fired cycle to take the MFB50 of")
+    return float(np.mean(cat))
+
+
+def on_the_map(pred, record, reference_deg: float) -> np.ndarray:
+    """`reference_deg` plus each record's per-cycle deviation of `pred` [n_cycles] (deg) from
+    its mean over that record's finite estimates; NaN stays NaN.
+
+    !!! example
+        ```python
+        import numpy as np
+        from jaxengine.cli.lolimot_records import on_the_map
+        on_the_map(np.array([10.0, 14.0, np.nan, 30.0]), np.array([0, 0, 0, 1]), 20.0).tolist()
+        # [18.0, 22.0, nan, 20.0]
+        ```
+    """
+    pred = np.asarray(pred, np.float64)
+    out = np.full(pred.shape, np.nan)
+    for i in np.unique(record):
+        k = (np.asarray(record) == i) & np.isfinite(pred)
+        if k.any():
+            out[k] = reference_deg + pred[k] - pred[k].mean()
+    return out
+
+
+def predict_records(
+    sensor,
+    model: Path,
+    data: list[Path],
+    out: Path,
+    *,
+    uncalibrated: bool,
+    reference: list[Path] | None = None,
+):
     """Write the per-cycle prediction file of `sensor` (an `MFB50Sensor` with `speed_only`) on
-    the imported records of `data`; ValueError naming the file and the mismatch."""
+    the imported records of `data`; with `reference` (imported records of the same operating
+    point) `mfb50_pred` is their mean MFB50 plus the sensor's per-cycle deviation
+    (`on_the_map`). ValueError naming the file and the mismatch."""
     import jax.numpy as jnp
 
     from estimators.mfb50 import filled_speed
@@ -112,6 +184,10 @@ def predict_records(sensor, model: Path, data: list[Path], out: Path, *, uncalib
             cols["record"].append(np.full(len(p), len(names)))
             names.append(e.name)
     cat = {k: np.concatenate(v) for k, v in cols.items()}
+    b1 = None if not reference else reference_mfb50(reference)
+    sensor_mfb50 = cat["pred"]
+    if b1 is not None:
+        cat["pred"] = on_the_map(sensor_mfb50, cat["record"], b1)
     fields = write_prediction(
         out,
         crank_angle_deg=theta,
@@ -121,16 +197,28 @@ def predict_records(sensor, model: Path, data: list[Path], out: Path, *, uncalib
         record_valid=cat["valid"],
         record=cat["record"],
         records=names,
-        attrs={"model": str(model), "cylinder": int(sensor.cylinders[0])},
+        attrs={
+            "model": str(model),
+            "cylinder": int(sensor.cylinders[0]),
+            "reference": json.dumps([str(r) for r in reference or []]),
+        },
         unit_true="Pa" if calibrated else "V",
         extra={
+            "mfb50_sensor": sensor_mfb50,
             "mfb50_pred_ma14": cat["ma"],
             "misfire_filtered": cat["mis"].astype(np.uint8),
             "out_of_region": cat["far"].astype(np.uint8),
         },
     )
     ok = fields["cycle_valid"].astype(bool)
-    e = (fields["mfb50_pred"] - fields["mfb50_true"])[ok]
-    e = e[np.isfinite(e)]
-    score = f"; MFB50 error vs R&W: sigma {np.std(e):.3f} deg" if e.size > 1 else ""
+    t, e = fields["mfb50_true"][ok], (fields["mfb50_pred"] - fields["mfb50_true"])[ok]
+    fin = np.isfinite(e)
+    score = ""
+    if fin.sum() > 1:
+        score = f"; MFB50 error vs R&W: median {np.median(np.abs(e[fin])):.2f} deg, RMSE "
+        score += f"{np.sqrt(np.mean(e[fin] ** 2)):.2f} deg"
+        if b1 is not None:
+            eb = b1 - t[fin]
+            score += f" (B1, the reference's mean: {np.median(np.abs(eb)):.2f}, "
+            score += f"{np.sqrt(np.mean(eb**2)):.2f} deg)"
     typer.echo(f"{out}: {ok.size} cycles, {int(ok.sum())} estimated{score}")

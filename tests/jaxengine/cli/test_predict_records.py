@@ -188,6 +188,29 @@ def test_the_mfb50_sensor_on_records_from_the_speed_alone(tmp_path):
     # the phasing varies by several degrees from cycle to cycle; the sensor follows it
     assert valid.sum() >= 50 and np.std(true[valid]) > 2.0
     assert np.sqrt(np.mean((pred - true)[valid] ** 2)) < 0.5
+    # on the map: the reference records' mean measured MFB50 plus the per-cycle deviation
+    mapped = tmp_path / "mapped.h5"
+    r = _cli("predict", "lolimot", "--model", model, "--data", test, "--reference", train,
+             "--out", mapped)  # fmt: skip
+    assert r.exit_code == 0 and "B1" in r.output, r.output
+    ref = je.io.load(train).result
+    from jaxengine.cli.prediction_file import cycle_labels
+
+    p_ref = np.asarray(ref.pressure)[:, :, 0]
+    b1 = np.concatenate(
+        [cycle_labels(p_ref[i], np.asarray(ref.crank_angle_deg)[i], np.asarray(ref.volume)[i, 0])[
+            "mfb50"][np.asarray(ref.cycle_valid)[i]] for i in range(p_ref.shape[0])]
+    )  # fmt: skip
+    with h5py.File(mapped) as f:
+        np.testing.assert_array_equal(f["mfb50_sensor"][...], pred)
+        on_map, rec = f["mfb50_pred"][...], f["record"][...]
+    for i in (0, 1):
+        k = (rec == i) & np.isfinite(pred)
+        expect = np.nanmean(b1) + pred[k] - pred[k].mean()
+        np.testing.assert_allclose(on_map[k], expect, rtol=1e-9)
+    r = _cli("predict", "lolimot", "--model", model, "--data", test, "--reference", model,
+             "--out", tmp_path / "q.h5")  # fmt: skip
+    _error(r, "--reference", "not imported records")
     slow = save(tmp_path / "slow.h5", rate_hz=50e3)
     r = _cli("predict", "lolimot", "--model", model, "--data", slow, "--out", tmp_path / "p.h5")
     _error(r, "recording_rate_hz 100000", "has recording_rate_hz 50000")
