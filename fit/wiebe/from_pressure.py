@@ -47,9 +47,11 @@ def _lm_trace(spec, cyc, meas, x0, ref, weight, iterations, tol):
         jac, r = jax.jacfwd(lambda v: (resid(v),) * 2, has_aux=True)(x)
         return r, jac
 
-    def body(state, _):
+    def body(state, first):
         # the residual and Jacobian at x come with the state: both were formed when x was tried,
-        # so a step costs one forward pass with its n tangents, not that plus two more passes
+        # so a step costs one forward pass with its n tangents, not that plus two more passes.
+        # `first` (the scan's first pass): only linearise at x0, so the compiled program holds
+        # one linearisation, not one before the loop and one in it
         x, lam, cost, dx_last, r, jac = state
         jtj = jac.T @ jac
         g = jac.T @ r
@@ -60,32 +62,36 @@ def _lm_trace(spec, cyc, meas, x0, ref, weight, iterations, tol):
         new = new.at[2].set(jnp.clip(new[2], 0.05, 8.0))
         if n > 5:
             new = new.at[5].set(jnp.clip(new[5], 0.0, 0.95))
+        new = jnp.where(first, x, new)
         r_new, jac_new = linearised(new)
         c_new = jnp.sum(r_new**2)
-        better = jnp.isfinite(c_new) & (c_new < cost)
+        c_new = jnp.where(first & ~jnp.isfinite(c_new), jnp.inf, c_new)
+        better = first | (jnp.isfinite(c_new) & (c_new < cost))
         keep = lambda a, b: jnp.where(better, a, b)
         # size of the last accepted step; a rejected step at huge damping means x is the minimum
         dx = jnp.where(better, jnp.max(jnp.abs(new - x)), jnp.where(lam > 1e4, 0.0, dx_last))
+        dx = jnp.where(first, jnp.inf, dx)
+        lam_next = jnp.where(better, lam * 0.3, lam * 10.0)
         return (
             keep(new, x),
-            jnp.where(better, lam * 0.3, lam * 10.0),
+            jnp.where(first, lam, lam_next),
             keep(c_new, cost),
             dx,
             keep(r_new, r),
             keep(jac_new, jac),
         ), None
 
-    r0, jac0 = linearised(x0)
-    c0 = jnp.sum(r0**2)
+    n_rows = jax.eval_shape(resid, x0).shape[0]
     init = (
         x0,
         jnp.asarray(1e-3, x0.dtype),
-        jnp.where(jnp.isfinite(c0), c0, jnp.inf),
         jnp.asarray(jnp.inf, x0.dtype),
-        r0,
-        jac0,
+        jnp.asarray(jnp.inf, x0.dtype),
+        jnp.zeros((n_rows,), x0.dtype),
+        jnp.zeros((n_rows, n), x0.dtype),
     )
-    (x, lam, cost, dx, _, _), _ = jax.lax.scan(body, init, None, length=iterations)
+    firsts = jnp.arange(iterations + 1) == 0
+    (x, lam, cost, dx, _, _), _ = jax.lax.scan(body, init, firsts)
     ok = jnp.isfinite(cost) & (dx < tol)
     return x, cost, ok
 
