@@ -117,14 +117,9 @@ def simulate(spec, d, n_cycles, seed, chunk=48):
 
 def identify(spec, d, train_idx, seed, use_true=False):
     """The crank spec for the synthetic torque: fit.identify_crank from a perturbed start on a
-    few training points (both speed signals), or the true spec while that is not available."""
+    few training points (both speed signals), or the true spec (`use_true`, a check of the rest)."""
     if use_true:
-        return spec, {"source": "TEMPORARY (--true-crank): the simulator's true crank spec"}
-    if not hasattr(fit, "identify_crank"):
-        return spec, {
-            "source": "TEMPORARY: the simulator's true crank spec "
-            "(fit.identify_crank not on main yet)"
-        }
+        return spec, {"source": "the simulator's true crank spec (--true-crank)"}
     c = spec.crank
     start = jax.tree_util.tree_map(lambda x: x, spec)
     import equinox as eqx
@@ -403,7 +398,7 @@ def main():
     ap.add_argument(
         "--true-crank",
         action="store_true",
-        help="TEMPORARY switch: the simulator's crank spec instead of identify_crank",
+        help="the simulator's crank spec instead of identify_crank (a check of the rest)",
     )
     args = ap.parse_args()
     n_ops, n_cycles = (24, 30) if args.quick else (args.ops, args.cycles)

@@ -322,7 +322,7 @@ def main():
         "lead": k_ss // 2,
         "activation": "identity",
         "windows": len(xs),
-        "crank_parameters": "spec nominal (temporary: fit.identify_crank not on main yet)",
+        "crank_parameters": "spec nominal (no crank identification)",
         "train_s": time.perf_counter() - t,
         "steps": rep_ss.steps,
         "loss_first_last": [float(rep_ss.train_loss[0]), float(rep_ss.train_loss[-1])],
