@@ -36,6 +36,7 @@ from .assemble import (
     assemble as assemble,
 )
 from .batch import ImportErrorLine as ImportErrorLine, import_recordings as import_recordings
+from .blas_threads import blas_threads as blas_threads
 from .channel_map import (
     SKIP as SKIP,
     TIME_UNITS as TIME_UNITS,

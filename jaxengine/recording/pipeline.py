@@ -21,6 +21,7 @@ from jaxengine import sensors
 from jaxengine.io import MeasuredResult, PressureCalibration
 from jaxengine.simulator.spec import EngineSpec
 
+from .blas_threads import blas_threads
 from .errors import RecordingError
 from .raw import RawRecording
 from .read import read_recording
@@ -169,6 +170,7 @@ def _read(source, options: ImportOptions) -> RawRecording:
     )
 
 
+@blas_threads(1)  # small matrices between XLA programs: see blas_threads
 def condition_recording(
     source: str | os.PathLike | RawRecording,
     spec: EngineSpec,
@@ -219,6 +221,7 @@ def condition_recording(
     return ConditionedRecording(raw, dec, phase, pressure, motored, quality)
 
 
+@blas_threads(1)
 def calibrate_recording(
     cond: ConditionedRecording,
     spec: EngineSpec,
