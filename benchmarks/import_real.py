@@ -27,8 +27,13 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+import jax
 import numpy as np
 
+import jaxengine.recording.pipeline
+import jaxengine.recording.read
+import jaxengine.recording.text
+from jaxengine import analysis, sensors
 from jaxengine.cli.compile_cache import enable_compile_cache
 from jaxengine.recording import ImportOptions, engine_for_recording, import_recordings
 
@@ -63,6 +68,68 @@ def _import(scope: str):
     t0 = time.perf_counter()
     done, errors = import_recordings(files, spec, ImportOptions(shared_calibration=scope))
     return files, done, errors, time.perf_counter() - t0
+
+
+# (module, function, stage): what the per-stage profile times; each call waits for its result, so
+# an asynchronous XLA program is counted in the stage that launched it
+_STAGES = (
+    (jaxengine.recording.text, "read_bytes", "read: decompress"),
+    (jaxengine.recording.read, "read_text", "read: text parse"),
+    (jaxengine.recording.pipeline, "read_recording", "read: channels, checks, classify"),
+    (sensors, "decode_wheel_signal", "wheel: edges and decode"),
+    (sensors, "learn_pitch_errors", "wheel: pitch errors (eigh)"),
+    (sensors, "decode_wheel", "wheel: decode with pitch errors"),
+    (sensors, "stroke_phase_from_pressure", "stroke phase"),
+    (jaxengine.recording.pipeline, "looks_motored", "motored or fired"),
+    (sensors, "resample_to_angle", "resample to crank angle"),
+    (analysis, "calibrate_transducer", "transducer calibration"),
+    (analysis, "tdc_estimate", "TDC estimate (thermodynamic)"),
+    (analysis, "peak_pressure", "peak pressure, IMEP"),
+    (analysis, "imep", "peak pressure, IMEP"),
+)
+
+
+def _stage_profile(every: int = 6) -> dict:
+    """Seconds per stage (exclusive of the stages inside it) of a repeat import in this process
+    of every `every`-th file, the rest under "other" (batch logic, sharing, checks)."""
+    spec = engine_for_recording(**SPEC_MM)
+    files = sorted(DATA.rglob("*.gz"))[::every]
+    spent: dict[str, float] = defaultdict(float)
+    inner: list[float] = []
+
+    def timed(fun, stage):
+        def call(*args, **kwargs):
+            t0 = time.perf_counter()
+            inner.append(0.0)
+            try:
+                return jax.block_until_ready(fun(*args, **kwargs))
+            finally:
+                dt = time.perf_counter() - t0
+                spent[stage] += dt - inner.pop()
+                if inner:
+                    inner[-1] += dt
+
+        return call
+
+    saved = [(mod, name, getattr(mod, name)) for mod, name, _ in _STAGES]
+    import_recordings(files, spec, ImportOptions())  # compiled, in memory
+    for mod, name, stage in _STAGES:
+        setattr(mod, name, timed(getattr(mod, name), stage))
+    try:
+        t0 = time.perf_counter()
+        import_recordings(files, spec, ImportOptions())
+        total = time.perf_counter() - t0
+    finally:
+        for mod, name, fun in saved:
+            setattr(mod, name, fun)
+    stages = dict(sorted(spent.items(), key=lambda kv: -kv[1]))
+    stages["other"] = total - sum(spent.values())
+    return {
+        "files": len(files),
+        "wall_s": total,
+        "stage_s": stages,
+        "stage_s_per_file": {k: v / len(files) for k, v in stages.items()},
+    }
 
 
 def _timed_process(cache: str) -> float:
@@ -144,6 +211,7 @@ def main() -> None:
     files, done, errors, cached = _import("per-folder")  # this process: the warm cache
     _, _, _, warm = _import("per-folder")  # again: compiled programs in memory
     _, own_done, own_errors, _ = _import("none")
+    profile = _stage_profile()
     shutil.rmtree(cache, ignore_errors=True)
     rows = [_row(r) for r in done]
     own_rows = [_row(r) for r in own_done]
@@ -163,6 +231,8 @@ def main() -> None:
         "wall_s_cache_warm_process": cached,
         "wall_s_warm_in_process": warm,
         "wall_s_per_file": cold / len(files),
+        "stage_profile": profile,
+        "stage_s": profile["stage_s"],
         "tdc_methods": dict(methods),
         "error_lines": lines,
         "error_lines_same_without_sharing": lines == own_lines,

@@ -1184,6 +1184,24 @@ def _import_section(d: dict) -> str:
         "compiled programs load from that cache, as a second `jaxengine import` does; again: a "
         "second import in the same process. Times on a shared machine scale with its load.\n"
     )
+    prof = d.get("stage_profile")
+    if prof:
+        s.append(
+            f"Where the time goes: a repeat import in the process of every 6th file "
+            f"({prof['files']} files, {num(prof['wall_s'], 1)} s), by stage, each without the "
+            "stages inside it (an XLA program counted in the stage that launched it; *other*: "
+            "the batch's passes, the shared calibration, checks):\n"
+        )
+        n = prof["files"]
+        s.append(
+            table(
+                ["stage", "s", "ms per file", "share"],
+                [
+                    [k, num(v, 2), num(1e3 * v / n, 0), pct(v / prof["wall_s"])]
+                    for k, v in prof["stage_s"].items()
+                ],
+            )
+        )
     s.append("Why the others do not import (one line each, grouped; numbers as `#`):\n")
     s.append(table(["reason", "files"], [[f"`{k}...`", n] for k, n in d["error_kinds"].items()]))
     if "error_lines_same_without_sharing" in d:
