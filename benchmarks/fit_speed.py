@@ -9,9 +9,10 @@ Three measurements, float64, on reduced versions of the fits' own benchmark conf
 2. Per fit, the derivative its iterations need against its own forward pass: the crank fit's
    block forward-mode linearisation and its reverse-mode gradient; the Wiebe-from-pressure
    trace Jacobian (5 tangents) and the reverse-mode gradient of its squared residual.
-3. End to end (a first call, compile included, then a repeat call), the fits as of commit
-   `BEFORE` (the code loaded from git) against the current ones, in alternating rounds so that
-   the shared machine's load drift hits both; the max difference in the fitted parameters.
+3. End to end (a first call, compile included, then repeat calls), the fits as of commit
+   `BEFORE` (crank) or `WIEBE_BEFORE` (the Wiebe fits; the code loaded from git) against the
+   current ones, in alternating rounds so that the shared machine's load drift hits both; the
+   max difference in the fitted parameters.
    Crank: one operating point (1500 rpm) x 2 cycles at 0.5 deg (fit_crank.py: two points), 30
    Levenberg-Marquardt steps (there: up to 100), and the optax path (L-BFGS, 40 steps) with
    `gradient="reverse"` against "forward". Wiebe from pressure: 60 engine cycles x 4
@@ -45,15 +46,18 @@ import jaxengine as je
 from fit.training.gradient_mode import FORWARD_MAX_PARAMS, value_and_grad
 
 
-BEFORE = "e75a2f8"  # the fits before the one-pass linearisations
+BEFORE = "e75a2f8"  # the crank fit before the one-pass linearisations
+# the Wiebe fits before the module-level compiled LM programs (tables as arguments)
+WIEBE_BEFORE = "03b3584"
 RESULT = "benchmarks/results/fit_speed.json"
 ROUNDS = 2
+WIEBE_ROUNDS = 3  # a first call and two repeat calls (their median)
 
 
-def old_module(name, path, replace=()):
-    """The module at `path` as of commit BEFORE, imported as `name`."""
+def old_module(name, path, replace=(), commit=BEFORE):
+    """The module at `path` as of `commit`, imported as `name`."""
     src = subprocess.run(
-        ["git", "show", f"{BEFORE}:{path}"], check=True, capture_output=True, text=True
+        ["git", "show", f"{commit}:{path}"], check=True, capture_output=True, text=True
     ).stdout
     for a, b in replace:
         src = src.replace(a, b)
@@ -210,14 +214,14 @@ def crank_fits(start, ops, res, truth):
 _CRANK_PAIRS = {"lm": ("lm_before", "lm_after"), "optax": ("optax_reverse", "optax_forward")}
 
 
-def _rounds(runs, values, pairs):
-    """ROUNDS alternating rounds of every run (the first a first call, compile included, the
+def _rounds(runs, values, pairs, rounds=ROUNDS):
+    """`rounds` alternating rounds of every run (the first a first call, compile included, the
     later ones repeat calls); per pair the wall times, the speed-ups and the max relative
     difference of the values."""
     wall = {k: [] for k in runs}
     vals = {}
     load = []
-    for _ in range(ROUNDS):
+    for _ in range(rounds):
         for k, f in runs.items():
             dt, out = timed(f)
             wall[k].append(dt)
@@ -251,7 +255,7 @@ def wiebe_pressure():
     )
     keys = jax.random.split(jax.random.key(0), n)
     res = jax.vmap(lambda o, k: je.simulate(spec, o, n_cycles=5, key=k))(ops, keys)
-    old = old_module("_before_from_pressure", "fit/wiebe/from_pressure.py")
+    old = old_module("_before_from_pressure", "fit/wiebe/from_pressure.py", commit=WIEBE_BEFORE)
     new = sys.modules["fit.wiebe.from_pressure"]
     # the derivative against the forward pass, per trace, vmapped over all traces
     case = pressure_cases(spec, res, substeps=2, twist_rad="crank", window_start_deg=-70.0)
@@ -284,12 +288,15 @@ def wiebe_pressure():
         "jacobian_forward_over_forward_pass": t["jacobian_forward"] / t["forward_pass"],
         "gradient_reverse_over_forward_pass": t["gradient_reverse"] / t["forward_pass"],
     }
+    # the programs both paths share (heat release, throw twist, angle tables) compiled first,
+    # so that each first call below counts its own fit's compile only
+    jax.block_until_ready(fit.identify_wiebe(spec, res, iterations=1))
     runs = {
         "before": lambda: old.identify_wiebe(spec, res),
         "after": lambda: fit.identify_wiebe(spec, res),
     }
-    fits = _rounds(runs, _wiebe_values, pairs={"fit": ("before", "after")})
-    return {"n_engine_cycles": 5 * n, "derivatives": ratios, **fits}
+    fits = _rounds(runs, _wiebe_values, pairs={"fit": ("before", "after")}, rounds=WIEBE_ROUNDS)
+    return {"n_engine_cycles": 5 * n, "before_commit": WIEBE_BEFORE, "derivatives": ratios, **fits}
 
 
 def _trace_axes(cyc):
@@ -305,7 +312,11 @@ def _wiebe_values(w):
     return np.stack([np.asarray(w.wiebe.start_deg), np.asarray(w.wiebe.duration_deg)]).ravel()
 
 
-def wiebe_speed():
+def wiebe_speed(before_first=False):
+    """The Wiebe-from-speed fit before/after. The path that runs first also compiles the eager
+    operations both share (about 20 s at load 7 on 2 cores), which its first call counts:
+    `before_first` says which goes first (the part "wiebe_speed_before_first" runs the old path
+    first, "wiebe_speed" the current one)."""
     truth = je.presets.get("dmb-i4")
     path = "benchmarks/results/fit_crank_fitted.toml"
     spec = je.load_spec(path) if os.path.exists(path) else truth
@@ -325,16 +336,22 @@ def wiebe_speed():
             res.encoder_omega + 0.02 * jax.random.normal(k2, res.encoder_omega.shape),
         ),
     )
-    old = old_module("_before_from_speed", "fit/wiebe/from_speed.py")
+    old = old_module("_before_from_speed", "fit/wiebe/from_speed.py", commit=WIEBE_BEFORE)
     new = sys.modules["fit.wiebe.from_speed"]
     kw = dict(ops=ops, noise_rad_s=0.02, iterations=6)
     runs = {
-        "before": lambda: old.identify_wiebe_from_speed(spec, noisy, **kw),
         "after": lambda: new.identify_wiebe_from_speed(spec, noisy, **kw),
+        "before": lambda: old.identify_wiebe_from_speed(spec, noisy, **kw),
     }
-    fits = _rounds(runs, _wiebe_values, pairs={"fit": ("before", "after")})
+    if before_first:
+        runs = {"before": runs["before"], "after": runs["after"]}
+    fits = _rounds(runs, _wiebe_values, pairs={"fit": ("before", "after")}, rounds=WIEBE_ROUNDS)
     n_l = spec.crank.n_masses
-    return {"parameters_per_operating_point": 4 * 3 * 4 + 2 * n_l + 3, **fits}
+    return {
+        "parameters_per_operating_point": 4 * 3 * 4 + 2 * n_l + 3,
+        "before_commit": WIEBE_BEFORE,
+        **fits,
+    }
 
 
 def main():
@@ -351,6 +368,7 @@ def main():
         "cpu_count": os.cpu_count(),
         "before_commit": BEFORE,
         "rounds": ROUNDS,
+        "wiebe_rounds": WIEBE_ROUNDS,
     }
     start = time.perf_counter()
     parts = sys.argv[1:] or ["simulate", "crank", "wiebe_pressure", "wiebe_speed"]
@@ -369,6 +387,8 @@ def main():
             out["wiebe_pressure"] = wiebe_pressure()
         elif part == "wiebe_speed":
             out["wiebe_speed"] = wiebe_speed()
+        elif part == "wiebe_speed_before_first":
+            out["wiebe_speed_before_first"] = wiebe_speed(before_first=True)
         print(json.dumps({k: v for k, v in out.items() if isinstance(v, dict)}, indent=1))
         with open(RESULT, "w") as fh:
             json.dump(out, fh, indent=1)

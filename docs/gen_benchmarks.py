@@ -2719,15 +2719,17 @@ def _fit_speed_section(f: dict) -> str:
         ("crank, optax L-BFGS: reverse → forward", "crank_fit", "optax"),
         ("Wiebe from pressure", "wiebe_pressure", "fit"),
         ("Wiebe from speed", "wiebe_speed", "fit"),
+        ("Wiebe from speed, old path first", "wiebe_speed_before_first", "fit"),
     ]:
         if part not in f:
             continue
         r = f[part][key]
         a, b = [v for k, v in r.items() if k.endswith("_s")]
         load_avg = f[part]["load_average_1min"]
+        before = f[part].get("before_commit", f["before_commit"])
         rows.append(
             [
-                label,
+                label if before == f["before_commit"] else f"{label} (before: `{before}`)",
                 f"{num(a[0], 1)} → {num(b[0], 1)}",
                 num(a[0] / b[0], 2) + "×",
                 f"{num(a[1], 1)} → {num(b[1], 1)}",
