@@ -46,7 +46,12 @@ from real_split import measured_cycles, score_held_out, split_records  # noqa: E
 
 import jaxengine as je  # noqa: E402
 from estimators.baselines import mean_cycle  # noqa: E402
-from estimators.observer.records import observe_records, on_the_map, record_intake_pressure  # noqa: E402
+from estimators.observer.records import (  # noqa: E402
+    deviation_gain,
+    observe_records,
+    on_the_map,
+    record_intake_pressure,
+)  # noqa: E402
 from fit.wiebe.record_map import record_wiebe_map  # noqa: E402
 from jaxengine.recording import engine_for_recording, import_recordings  # noqa: E402
 
@@ -96,8 +101,28 @@ def laws(spec, states):
         law_map = record_wiebe_map(spec, groups, [speed], grid, chunk=64)
         for s, p in zip(names, grid):
             test = states[s][1][0].result
-            out[s] = (law_map.at(float(np.nanmean(test.mean_speed_rpm)), p), float(p))
+            out[s] = (law_map.at(float(np.nanmean(test.mean_speed_rpm)), p), float(p), law_map)
     return out, time.perf_counter() - t0
+
+
+def training_gain(spec, states, law):
+    """The observer's deviation gain (`deviation_gain`) on the training records, each observed
+    offline with the map's law at its own speed; (gain, wall s)."""
+    recs, laws_, pins = [], [], []
+    for s, (train, _) in states.items():
+        law_map, p = law[s][2], law[s][1]
+        for r in train:
+            recs.append(r.result)
+            laws_.append(law_map.at(float(np.nanmean(r.result.mean_speed_rpm)), p))
+            pins.append(p)
+    stack = lambda f: np.stack([np.asarray(getattr(w, f)) for w in laws_])
+    wiebe = je.Wiebe(start_deg=stack("start_deg"), duration_deg=stack("duration_deg"),
+                     m=stack("m"), energy_j=stack("energy_j"))  # fmt: skip
+    t0 = time.perf_counter()
+    obs = observe_records(spec, recs, wiebe=wiebe, intake_pressure_bar=np.array(pins))
+    meas = [np.asarray(r.pressure, np.float64)[:, 0] for r in recs]
+    gain = deviation_gain(obs, meas, [np.asarray(r.cycle_valid, bool) for r in recs])
+    return gain, time.perf_counter() - t0
 
 
 def observe(spec, states, law):
@@ -138,11 +163,13 @@ def main(engine: str | None, preset: bool) -> None:
     train = [r for tr, _ in states.values() for r in tr]
     train_cycles = [measured_cycles(r) for r in train]
     preds, walls, map_s = {}, {}, {}
+    law_of = {}
     for name, spec in specs.items():
-        law, map_s[name] = laws(spec, states)
-        p, w = observe(spec, states, law)
+        law_of[name], map_s[name] = laws(spec, states)
+        p, w = observe(spec, states, law_of[name])
         preds[name], walls[name] = p["offline"], w["offline"]
         preds[f"{name}_online"], walls[f"{name}_online"] = p["online"], w["online"]
+    gain, gain_s = training_gain(twin, states, law_of["observer"])
     tests = {state: test[0] for state, (_, test) in states.items()}
     b1 = {state: mean_cycle([measured_cycles(x) for x in tr]) for state, (tr, _) in states.items()}
 
@@ -150,11 +177,14 @@ def main(engine: str | None, preset: bool) -> None:
         # B1 plus the observer's deviation from its own mean over this record's cycles (no
         # measured pressure enters), as `jaxengine observe --reference map` writes it.
         ok = np.ones(int(keep.sum()), bool)
-        return {
+        out = {
             f"{n}_on_map": on_the_map(kept[n], ok, b1_state)
             for n in ("observer", "observer_online")
             if n in kept
         }
+        # the deviation scaled by the gain learnt on the training records
+        out["observer_on_map_gain"] = on_the_map(kept["observer"], ok, b1_state, gain)
+        return out
 
     rows, overall = score_held_out(
         tests,
@@ -183,6 +213,11 @@ def main(engine: str | None, preset: bool) -> None:
         "law": "fit.wiebe.record_map per folder over the loads' intake pressure, training records",
         "map_build_s": map_s,
         "observe_s": walls,
+        "deviation_gain": {
+            "gain": gain,
+            "from": "the training records, observed offline",
+            "wall_s": gain_s,
+        },  # fmt: skip
         "train_records": len(train),
         "test_records": len(rows),
         "test_cycles": true_cycles,

@@ -203,10 +203,11 @@ def observe_records(
     return out
 
 
-def on_the_map(observer, valid, reference) -> np.ndarray:
-    """The map's cycle `reference` [n_angles] plus the observer's per-cycle deviation from its
-    mean over the valid, finite cycles of one record (Pa, [n_cycles, n_angles]); all NaN
-    where the record has no such cycle.
+def on_the_map(observer, valid, reference, gain: float = 1.0) -> np.ndarray:
+    """The map's cycle `reference` [n_angles] plus `gain` times the observer's per-cycle
+    deviation from its mean over the valid, finite cycles of one record (Pa, [n_cycles,
+    n_angles]); all NaN where the record has no such cycle. `deviation_gain` finds the gain
+    on records whose pressure was measured.
 
     !!! example
         ```python
@@ -220,4 +221,33 @@ def on_the_map(observer, valid, reference) -> np.ndarray:
     ok = np.asarray(valid, bool) & np.all(np.isfinite(observer), axis=1)
     if not ok.any():
         return np.full(np.shape(observer), np.nan)
-    return np.asarray(reference)[None] + observer - observer[ok].mean(axis=0)[None]
+    return np.asarray(reference)[None] + gain * (observer - observer[ok].mean(axis=0)[None])
+
+
+def deviation_gain(observed, measured, valid) -> float:
+    """The least-squares gain k of measured on observed per-cycle deviations, each from its
+    record's mean over the cycles both have (valid, finite): k = sum(d_meas d_obs) / sum(d_obs²)
+    pooled over the records. `observed`, `measured`: one [n_cycles, n_angles] array (Pa) per
+    record; `valid`: one [n_cycles] mask per record. For `on_the_map` on other records.
+
+    !!! example
+        ```python
+        import numpy as np
+        from estimators.observer.records import deviation_gain
+        rng = np.random.default_rng(0)
+        meas = rng.normal(size=(20, 8))
+        obs = 2.0 * meas + 0.1 * rng.normal(size=(20, 8))      # twice as large
+        round(deviation_gain([obs], [meas], [np.ones(20, bool)]), 2)   # 0.5
+        ```
+    """
+    num = den = 0.0
+    for o, m, v in zip(observed, measured, valid):
+        o, m = np.asarray(o, np.float64), np.asarray(m, np.float64)
+        k = np.asarray(v, bool) & np.all(np.isfinite(o), 1) & np.all(np.isfinite(m), 1)
+        if k.sum() < 2:
+            continue
+        do, dm = o[k] - o[k].mean(0), m[k] - m[k].mean(0)
+        num, den = num + float(np.sum(do * dm)), den + float(np.sum(do * do))
+    if den <= 0.0:
+        raise ValueError("deviation_gain: no record with two valid, finite cycles")
+    return num / den
