@@ -1715,6 +1715,7 @@ def _observer_real_section(d: dict) -> str:
         "observer_preset_online": "observer, preset, on line",
         "observer_on_map": "B1 + the offline twin observer's deviation from its record mean",
         "observer_online_on_map": "B1 + the on-line twin observer's deviation",
+        "observer_on_map_gain": "B1 + the offline deviation times the training records' gain",
         "B0": "B0 (mean cycle)",
         "B1": "B1 (map)",
     }
@@ -1756,6 +1757,13 @@ def _observer_real_section(d: dict) -> str:
         f"vmapped run, compilation included; load {num(d['load_average'], 1)} on "
         f"{d['machine']}).\n"
     )
+    if "deviation_gain" in d:
+        g = d["deviation_gain"]
+        s.append(
+            f"The deviation gain learnt on the training records (`deviation_gain`: "
+            f"{num(g['gain'], 2)}, {num(g['wall_s'], 0)} s to observe them) does not help on the "
+            "test records: the gain-1 deviation of `--reference map` stays the default.\n"
+        )
     s.append(
         "The twin's compression ratio (10.2, at its bound in `observer_real_twin.toml`) is not "
         "the 8.5 the import pegged the measured pressure with: its model compresses to a "
@@ -2264,14 +2272,16 @@ def _lolimot_real_section(d: dict) -> str:
         "the flywheel speed alone (a single-cylinder record has no intake pressure). B0: the mean "
         "MFB50 of all training cycles; B1: that of the same state's training cycles, what a spark "
         "map gives. *On the map*: B1 plus the sensor's per-cycle deviation from its own mean over "
-        "the record, as the observer's `--reference map` (not an option of `predict lolimot`).\n"
+        "the record, what `predict lolimot --reference` writes (computed here from the same "
+        "predictions).\n"
     )
-    names = [("lolimot", "LOLIMOT (`predict lolimot`)"), ("lolimot_on_map", "LOLIMOT on the map"),
+    names = [("lolimot", "LOLIMOT (`predict lolimot`)"),
+             ("lolimot_on_map", "LOLIMOT on the map (`--reference`)"),
              ("B0", "B0"), ("B1", "B1")]  # fmt: skip
     o = d["overall"]
     s.append(
         table(
-            ["", "RMSE (deg)", "median |err| (deg)", "p95 |err| (deg)", "skill"],
+            ["estimate", "RMSE (deg)", "median abs. error (deg)", "p95 abs. error (deg)", "skill"],
             [
                 [
                     label,
@@ -2389,7 +2399,7 @@ def page_lolimot() -> str:
         + ", ".join(pct(x, 1, sign=True) for x in ci["stiffness_rel_error"])
         + "; damping errors "
         + ", ".join(pct(x, 0, sign=True) for x in ci["damping_rel_error"])
-        + f". {ci['summary']}\n"
+        + f". {ci['summary'].replace('*', '·')}\n"
     )
     mf = d["misfire_filter"]
     s.append(
