@@ -55,10 +55,30 @@ def cpu_device_flags(argv: list[str], environ: dict[str, str]) -> str | None:
     return None if n <= 1 else f"{flags} {FLAG}={n}".strip()
 
 
+def ray_local(argv: list[str]) -> bool:
+    """Whether `argv` runs `simulate --ray local`: its Ray cluster starts before jaxengine
+    imports (`jaxengine_ray.start_local`), so that the two overlap.
+
+    !!! example
+        ```python
+        from jaxengine_start import ray_local
+        ray_local(["simulate", "--out", "a.zarr", "--ray", "local"])   # True
+        ```
+    """
+    if _verb(argv) != "simulate":
+        return False
+    pairs = zip(argv, [*argv[1:], ""])
+    return any((a, b) == ("--ray", "local") or a == "--ray=local" for a, b in pairs)
+
+
 def main() -> None:
     flags = cpu_device_flags(sys.argv[1:], dict(os.environ))
     if flags is not None:
         os.environ["XLA_FLAGS"] = flags
+    if ray_local(sys.argv[1:]):
+        import jaxengine_ray
+
+        jaxengine_ray.start_local()
     from jaxengine.cli import app
 
     app()

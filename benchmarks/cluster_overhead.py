@@ -40,22 +40,63 @@ MAP = [
 QUICK = ["--engine", "si-1cyl", "--speed", "2000,3000", "--cycles", "5", "--seed", "3", "--no-plot"]
 
 
+def _breakdown(events: list[dict], start: float, end: float) -> dict:
+    """Where the wall time of one run went (s), from its JAXENGINE_TIMINGS events: the phases
+    follow each other, so they add up to the wall time."""
+    first = {}
+    for e in events:
+        first.setdefault(e["event"], e)
+    writes = [e for e in events if e["event"] == "batch_written"]
+    write_s = sum(e["write_s"] for e in writes)
+    last_write = writes[-1]["time"]
+    if "ray_started" not in first:  # one process: start and imports, compute, write, the rest
+        return {
+            "start_import_compute_s": last_write - write_s - start,
+            "write_s": write_s,
+            "summary_and_exit_s": end - last_write,
+        }
+    r, sub, got = first["ray_started"], first["submitted"], first["received"]
+    return {
+        "driver_start_import_plan_s": r["time"] - r["init_s"] - r["import_s"] - start,
+        "ray_import_s": r["import_s"],
+        "ray_init_s": r["init_s"],
+        "plan_submit_s": sub["time"] - r["time"],
+        "worker_import_s": got["task_start"] - max(sub["time"], got["process_start"]),
+        "worker_compute_s": got["compute_s"],
+        "worker_fetch_s": got["fetch_s"],
+        "result_to_object_store_s": got["ready"] - got["task_end"],
+        "result_get_s": got["got"] - got["ready"],
+        "write_s": write_s,
+        "summary_and_exit_s": end - last_write,
+        "ray_shutdown_s (behind the summary)": first["ray_stopped"]["shutdown_s"],
+        "worker_started_before_submit_s": sub["time"] - got["process_start"],
+        "worker_compile_cache": {
+            k: got[k] for k in ("cache_hits", "cache_misses", "compile_s", "cache_read_s")
+        },
+    }
+
+
 def _run(args: list[str], env: dict) -> dict:
     timings = Path(env["JAXENGINE_TIMINGS"])
     timings.unlink(missing_ok=True)
-    t = time.perf_counter()
+    t, start = time.perf_counter(), time.time()
     p = subprocess.run(
         [sys.executable, "-c", "import jaxengine_start; jaxengine_start.main()", "simulate", *args],
         env=env,
         capture_output=True,
         text=True,
     )
-    wall = time.perf_counter() - t
+    wall, end = time.perf_counter() - t, time.time()
     if p.returncode != 0:
         raise SystemExit(p.stderr[-3000:])
     events = [json.loads(line) for line in timings.read_text().splitlines()]
     writes = [e for e in events if e["event"] == "batch_written"]
-    return {"wall_s": wall, "batches": len(writes), "write_s": sum(e["write_s"] for e in writes)}
+    return {
+        "wall_s": wall,
+        "batches": len(writes),
+        "write_s": sum(e["write_s"] for e in writes),
+        "breakdown": _breakdown(events, start, end),
+    }
 
 
 def _identical(h5: Path, store: Path) -> bool:
@@ -83,6 +124,9 @@ def main():
     work = Path(tempfile.mkdtemp(prefix="cluster-overhead-"))
     env = dict(os.environ, JAXENGINE_CACHE_DIR=str(work / "cache"))
     env["JAXENGINE_TIMINGS"] = str(work / "timings.jsonl")
+    # Ray's object store at 2 GB (one 10,000-cycle batch is ~0.9 GB): the memory is shared.
+    memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    env["RAY_DEFAULT_OBJECT_STORE_MEMORY_PROPORTION"] = f"{min(0.3, 2e9 / memory):.4f}"
     h5, store = work / "run.h5", work / "run.zarr"
     load = [os.getloadavg()[0]]
     _run([*flags, "--out", h5, "--overwrite"], env)  # fills the compilation cache
@@ -109,7 +153,10 @@ def main():
         "load_average_1min": load,
         "note": "the machine is shared (2 cores): a load average above 2 means other work ran "
         "alongside; a local Ray cluster starts its head and workers (and imports jax in each) "
-        "within the timed run",
+        "within the timed run. breakdown: the phases of each run in order (they add up to its "
+        "wall time); the console command starts Ray before it imports jaxengine, so "
+        "ray_init_s is what was left to wait for, and worker_import_s what the worker still "
+        "imported after the batch was submitted",
         "quick": args.quick,
         "targets": {"overhead_at_most": 0.15},
     }

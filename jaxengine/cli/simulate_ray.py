@@ -1,8 +1,10 @@
 """`jaxengine simulate --ray`: the batches of `run_batches` as Ray tasks, under the same bar, and
 the summary of a Zarr store."""
 
+import importlib
 import json
 import os
+import threading
 import time
 
 import typer
@@ -85,6 +87,8 @@ def run_ray_batches(
     here as it arrives."""
     from jaxengine import cluster
 
+    if writer.zarr:  # zarr imports (a second or two) while the first batch computes
+        threading.Thread(target=importlib.import_module, args=("zarr",), daemon=True).start()
     n_ops = writer.n_ops
     batches = plan_batches(ops, pending, n_cycles=n_cycles, batch_size=batch_size, options=options)
     with progress_bar(
@@ -111,6 +115,8 @@ def run_ray_batches(
                 program_dir=None if program_dir is None else str(program_dir),
                 address=address,
                 log=lambda s: typer.echo(s, err=True),
+                on_event=_timings,
+                stop_behind=True,  # Ray stops while the summary is read and printed
             )
         except cluster.ClusterError as e:
             raise CliError(str(e)) from None

@@ -11,6 +11,7 @@ split in two and goes on.
 import os
 import socket
 import sys
+import threading
 import time
 import warnings
 from collections import deque
@@ -20,10 +21,13 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.experimental.compilation_cache import compilation_cache
 
+import jaxengine_ray
 from jaxengine import maps
 
 
+_IMPORTED = time.time()  # when this module was imported (jaxengine and jax before it)
 MAX_RETRIES = 3  # reruns of a task whose worker died (Ray's own retry of system failures)
 CONNECT_TIMEOUT_S = 5.0
 _OOM = ("RESOURCE_EXHAUSTED", "Out of memory", "out of memory")
@@ -65,9 +69,11 @@ def connect(address: str | None, *, num_cpus: int | None = None) -> bool:
     `num_cpus` workers, default one a core). Returns whether this call started Ray (and so
     should shut it down)."""
     ray = _ray()
+    if address in (None, "", "local") and jaxengine_ray.wait_local():
+        return True  # started ahead, while jaxengine imported (the console command)
     if ray.is_initialized():
         return False
-    kw: dict[str, Any] = dict(include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    kw: dict[str, Any] = dict(jaxengine_ray.INIT_OPTIONS)
     # Ray starts its processes by fork and exec, which JAX's fork warning does not tell apart.
     warnings.filterwarnings("ignore", message="os.fork", category=RuntimeWarning)
     if address in (None, "", "local"):
@@ -125,8 +131,70 @@ def _is_oom(e: BaseException) -> bool:
     return any(word in str(e) for word in _OOM)
 
 
-def _task(spec, ops, indices, n_cycles, seed, sensors, options, program_dir):
-    """One batch on a worker: `("ok", result, sensor_outputs)` or `("oom", message)`."""
+def _process_start() -> float:
+    """When this process started (s since the epoch; 0 where /proc does not say)."""
+    try:
+        with open("/proc/self/stat") as f:
+            ticks = int(f.read().rpartition(")")[2].split()[19])
+        with open("/proc/stat") as f:
+            boot = next(int(line.split()[1]) for line in f if line.startswith("btime"))
+        return boot + ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, StopIteration):
+        return 0.0
+
+
+class _CompileCount:
+    """Persistent-cache hits and misses, and seconds spent compiling, while in a `with`."""
+
+    def __enter__(self):
+        self.counts = {"cache_hits": 0, "cache_misses": 0, "compile_s": 0.0, "cache_read_s": 0.0}
+        jax.monitoring.register_event_listener(self._event)
+        jax.monitoring.register_event_duration_secs_listener(self._duration)
+        return self.counts
+
+    def __exit__(self, *exc):
+        jax.monitoring.unregister_event_listener(self._event)
+        jax.monitoring.unregister_event_duration_listener(self._duration)
+
+    def _event(self, event, **_):
+        for key in ("cache_hits", "cache_misses"):
+            if event.endswith(key):
+                self.counts[key] += 1
+
+    def _duration(self, event, seconds, **_):
+        if event.endswith("backend_compile_duration"):
+            self.counts["compile_s"] += seconds
+        elif event.endswith("cache_retrieval_time_sec"):
+            self.counts["cache_read_s"] += seconds
+
+
+def _take_settings(settings: dict[str, str]) -> None:
+    """This worker on the driver's float width and compilation cache (`worker_env`), or a
+    ClusterError where its devices differ (the batch would not be the driver's program)."""
+    x64 = settings.get("JAX_ENABLE_X64") == "1"
+    if bool(jax.config.jax_enable_x64) != x64:
+        jax.config.update("jax_enable_x64", x64)
+    cache = settings.get("JAX_COMPILATION_CACHE_DIR")
+    if cache and jax.config.jax_compilation_cache_dir != cache:
+        jax.config.update("jax_compilation_cache_dir", cache)
+        jax.config.update(
+            "jax_persistent_cache_min_compile_time_secs",
+            float(settings.get("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", 1.0)),
+        )
+        compilation_cache.reset_cache()  # a cache opened before (or none) reads the new folder
+    mine = f"{jax.default_backend()}:{jax.local_device_count()}"
+    if settings.get("devices", mine) != mine:
+        raise ClusterError(
+            f"a worker has the devices {mine} but the driver {settings['devices']}: start the "
+            "workers with the driver's JAX_PLATFORMS and XLA_FLAGS"
+        )
+
+
+def _task(spec, ops, indices, n_cycles, seed, sensors, options, program_dir, settings):
+    """One batch on a worker: `("ok", result, sensor_outputs, timings)` or `("oom", message)`;
+    `timings`: when the worker started and imported, and how long the batch took (s)."""
+    t0 = time.time()
+    _take_settings(settings)
     pids = os.environ.get("JAXENGINE_TEST_TASK_PIDS")
     if pids:  # the kill-a-worker test: which process runs which batch
         name = f"{os.getpid()}-{int(indices[0])}-{len(indices)}-{time.time_ns()}"
@@ -136,16 +204,18 @@ def _task(spec, ops, indices, n_cycles, seed, sensors, options, program_dir):
     try:
         if oom_above and len(indices) > oom_above:  # what a device out of memory raises
             raise MemoryError(f"RESOURCE_EXHAUSTED: Out of memory ({len(indices)} points)")
-        res, out = maps.simulate_batch(
-            spec,
-            ops,
-            n_cycles=n_cycles,
-            seed=seed,
-            indices=indices,
-            sensors=sensors,
-            program_dir=program_dir,
-            **options,
-        )
+        with _CompileCount() as compiled:
+            res, out = maps.simulate_batch(
+                spec,
+                ops,
+                n_cycles=n_cycles,
+                seed=seed,
+                indices=indices,
+                sensors=sensors,
+                program_dir=program_dir,
+                **options,
+            )
+        t1 = time.time()
         res, out = jax.device_get((res, out))
     except Exception as e:
         if _is_oom(e):
@@ -153,7 +223,18 @@ def _task(spec, ops, indices, n_cycles, seed, sensors, options, program_dir):
         raise
     if os.environ.get("JAXENGINE_TEST_SLOW_BATCH"):
         time.sleep(float(os.environ["JAXENGINE_TEST_SLOW_BATCH"]))
-    return ("ok", res, out)
+    t2 = time.time()
+    times = dict(
+        pid=os.getpid(),
+        process_start=_process_start(),
+        module_imported=_IMPORTED,
+        task_start=t0,
+        compute_s=t1 - t0,
+        fetch_s=t2 - t1,
+        task_end=time.time(),
+        **compiled,
+    )
+    return ("ok", res, out, times)
 
 
 def run_on_ray(
@@ -170,6 +251,8 @@ def run_on_ray(
     num_cpus: int | None = None,
     in_flight: int | None = None,
     log: Callable[[str], None] = lambda s: print(s, file=sys.stderr),
+    on_event: Callable[..., None] = lambda event, **values: None,
+    stop_behind: bool = False,
 ) -> int:
     """Run `batches` (`(simulate options, point indices)` each) as Ray tasks and `write(indices,
     result, sensor_outputs)` each as it arrives, on this process; returns the tasks run.
@@ -181,6 +264,10 @@ def run_on_ray(
       cluster of `num_cpus` workers (default one a core).
     - `in_flight`: batches submitted at once (default two a worker: results wait in Ray's object
       store while the driver writes).
+    - `on_event`: called `(event, **values)` as the run goes (`ray_started`, `submitted`,
+      `received` with the worker's timings, `ray_stopped`; times in s since the epoch).
+    - `stop_behind`: a cluster started here stops in a thread of its own after the return (the
+      process exits once it has stopped), not before it: a command's last output goes first.
 
     **Raises:** `ClusterError` for an unreachable head, a batch that failed `MAX_RETRIES` times,
     or one point that does not fit in device memory.
@@ -194,13 +281,19 @@ def run_on_ray(
                    lambda idx, res, sens: out.update(imep=res.imep_pa), n_cycles=2, seed=0)
         ```
     """
+    t = time.time()
     ray = _ray()
-    inherit = address in (None, "", "local") and not ray.is_initialized()
+    t_imported = time.time()
     started = connect(address, num_cpus=num_cpus)
+    on_event("ray_started", import_s=t_imported - t, init_s=time.time() - t_imported)
     try:
         task = ray.remote(max_retries=MAX_RETRIES, num_cpus=1)(_task)
-        if not inherit:  # workers of another machine or of a cluster started elsewhere
-            task = task.options(runtime_env={"env_vars": worker_env()})
+        settings = worker_env()
+        if not (started and address in (None, "", "local")):
+            # Workers of another machine or of a cluster started elsewhere: they start with
+            # the driver's settings; local ones inherit them, or take them with the task.
+            task = task.options(runtime_env={"env_vars": dict(settings)})
+        settings["devices"] = f"{jax.default_backend()}:{jax.local_device_count()}"
         workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
         window = in_flight or 2 * workers
         all_ops = jax.tree.map(jnp.atleast_1d, ops)  # as iterate_batches takes them
@@ -212,10 +305,14 @@ def run_on_ray(
             while queue and len(running) < window:
                 opts, idx = queue.popleft()
                 sub = maps.index(all_ops, idx)
-                ref = task.remote(spec_ref, sub, idx, n_cycles, seed, sensors, opts, program_dir)
+                ref = task.remote(
+                    spec_ref, sub, idx, n_cycles, seed, sensors, opts, program_dir, settings
+                )
                 running[ref] = (opts, idx)
                 n_tasks += 1
+                on_event("submitted", first=int(idx[0]), points=len(idx))
             (ref,), _ = ray.wait(list(running), num_returns=1)
+            t_ready = time.time()
             opts, idx = running.pop(ref)
             try:
                 out = ray.get(ref)
@@ -238,8 +335,17 @@ def run_on_ray(
                     f"memory; running it as {half} + {len(idx) - half}"
                 )
                 continue
+            on_event("received", first=int(idx[0]), ready=t_ready, got=time.time(), **out[3])
             write(idx, out[1], out[2])
         return n_tasks
     finally:
-        if started:
-            ray.shutdown()
+        if started and stop_behind:  # the caller's work goes on; the process waits at exit
+            threading.Thread(target=_stop, args=(on_event,), name="ray-stop").start()
+        elif started:
+            _stop(on_event)
+
+
+def _stop(on_event: Callable[..., None]) -> None:
+    t = time.time()
+    _ray().shutdown()
+    on_event("ray_stopped", shutdown_s=time.time() - t)

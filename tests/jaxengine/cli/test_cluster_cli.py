@@ -17,6 +17,8 @@ import pytest
 pytest.importorskip("ray")
 zarr = pytest.importorskip("zarr")
 APP = "from jaxengine.cli import app; app()"
+# The console command: `simulate --ray local` starts its cluster before jaxengine imports.
+CONSOLE = "import jaxengine_start; jaxengine_start.main()"
 SMALL = [
     "simulate",
     "--engine",
@@ -44,12 +46,15 @@ def env(tmp_path_factory):
     e["JAX_COMPILATION_CACHE_DIR"] = str(tmp_path_factory.mktemp("jax-cache"))
     for k in [k for k in e if k.startswith("JAXENGINE_TEST_")]:
         e.pop(k)
+    # Ray's object store at 1 GB: the machine's memory is shared.
+    memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    e["RAY_DEFAULT_OBJECT_STORE_MEMORY_PROPORTION"] = f"{min(0.3, 1e9 / memory):.4f}"
     return e
 
 
-def _popen(args, env):
+def _popen(args, env, app=APP):
     return subprocess.Popen(
-        [sys.executable, "-c", APP, *map(str, args)],
+        [sys.executable, "-c", app, *map(str, args)],
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -77,7 +82,7 @@ def test_unreachable_head_is_one_error_and_writes_nothing(tmp_path, env):
 @pytest.mark.slow  # a local Ray cluster and its workers start in ~30 s on 2 quiet cores
 def test_killed_worker_and_split_batches_give_the_single_process_file(tmp_path, env):
     ref = tmp_path / "ref.h5"
-    p = _popen([*SMALL, "--batch-size", "1", "--out", ref], env)
+    p = _popen([*SMALL, "--batch-size", "1", "--out", ref], env, CONSOLE)
     _, err = p.communicate(timeout=600)
     assert p.returncode == 0, err[-3000:]
     pids, timings = tmp_path / "pids", tmp_path / "timings.jsonl"
@@ -90,7 +95,7 @@ def test_killed_worker_and_split_batches_give_the_single_process_file(tmp_path, 
         JAXENGINE_TIMINGS=str(timings),
     )
     out = tmp_path / "run.zarr"
-    p = _popen([*SMALL, "--batch-size", "2", "--out", out, "--ray", "local"], run_env)
+    p = _popen([*SMALL, "--batch-size", "2", "--out", out, "--ray", "local"], run_env, CONSOLE)
     killed, deadline = None, time.time() + 500
     while killed is None and time.time() < deadline and p.poll() is None:
         time.sleep(0.2)
@@ -102,7 +107,7 @@ def test_killed_worker_and_split_batches_give_the_single_process_file(tmp_path, 
                 os.kill(pid, signal.SIGKILL)
                 killed = pid
                 break
-    assert killed is not None, "no worker could be killed: " + p.stderr.read()[-3000:]
+    assert killed is not None, "no worker could be killed: " + p.communicate()[1][-3000:]
     _, err = p.communicate(timeout=600)
     assert p.returncode == 0, err[-3000:]
     assert "ran out of device memory; running it as 1 + 1" in err
@@ -135,3 +140,15 @@ def test_ray_batches_are_those_of_one_process_on_what_is_pending():
     want = [(0.5, tuple(want_slow[k : k + 2])) for k in range(0, len(want_slow), 2)]
     want += [(1.0, tuple(want_fast[k : k + 2])) for k in range(0, len(want_fast), 2)]
     assert got == sorted(want)
+
+
+def test_the_console_command_starts_a_local_cluster_ahead_only_for_simulate_ray_local():
+    import jaxengine_ray
+    from jaxengine_start import ray_local
+
+    assert ray_local(["simulate", "--out", "a.zarr", "--ray", "local"])
+    assert ray_local(["--no-cache", "simulate", "--ray=local", "--out", "a.zarr"])
+    assert not ray_local(["simulate", "--out", "a.zarr", "--ray", "10.0.0.1:6379"])
+    assert not ray_local(["simulate", "--out", "a.zarr"])
+    assert not ray_local(["fit", "--ray", "local"])
+    assert jaxengine_ray.wait_local() is None  # nothing started ahead in this process
