@@ -213,8 +213,10 @@ def train_tdnn(
     cylinder: int = typer.Option(0, help="cylinder whose pressure is the target (0-based)."),
     reference: str = typer.Option(
         "none",
-        help="none, or mean: the network learns each cycle's deviation from the mean cycle of "
-        "the training records (B0; imported records only; binds the model to their grid).",
+        help="none; mean: the network learns each cycle's deviation from the mean cycle of "
+        "the training records (B0); map: from each --data file's own mean cycle (one file, one "
+        "operating point; predict with --reference). Imported records only; binds the model to "
+        "their grid.",
     ),
     cycle_alpha: str = typer.Option(
         "auto",
@@ -358,6 +360,8 @@ def train_tdnn(
     trained_for = extra["layout"] or (data[0] if data else None)
     if extra["reference"] is not None:  # predict adds it back: the same cycle on the same grid
         meta["reference_cycle_pa"] = [float(v) for v in extra["reference"]]
+    if reference != "none":  # map: predict adds the --reference file's mean cycle
+        meta["reference"] = reference
         trained_for = {**extra["layout"], "reference_cycle": reference}
     save_tdnn(out, model, meta=meta, trained_for=trained_for)
     typer.echo(f"wrote {out}")

@@ -78,6 +78,12 @@ def predict_tdnn(
         "voltage (pressure_true and its labels in V) instead of refusing them.",
     ),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out."),
+    reference: list[Path] = typer.Option(
+        None,
+        "--reference",
+        help="imported records of the test's operating point (repeatable): their mean cycle "
+        "(B1) is what a model trained with --reference mean or map adds its deviation to.",
+    ),
 ):
     """Predict cylinder pressure with a trained TDNN; write it beside the measured pressure.
 
@@ -87,6 +93,11 @@ def predict_tdnn(
     `record`. Records whose TDC or gain was not calibrated are refused unless `--uncalibrated`.
     Record files (uniform time, no crank angle) give `pressure_true`, `pressure_pred` and
     `time_s` [n_records, n] and `r2`.
+
+    A model trained with `--reference map` learnt each cycle's deviation from its operating
+    point's mean cycle: `--reference design.h5` (records of the test's point) gives that cycle,
+    and the summary line scores it alone beside the prediction (B1). With a `--reference mean`
+    model, `--reference` replaces the training records' mean cycle.
 
     Example: `jaxengine predict tdnn --model tdnn.eqx --data test.h5 --out pred.h5`
     """
@@ -110,8 +121,32 @@ def predict_tdnn(
                 )
             check_trained_for(model_path, data[0])
             return _predict_in_time(model, model_path, data[0], out, cylinder)
-        ref = read_header(model_path)[0].get("meta", {}).get("reference_cycle_pa")
+        meta = read_header(model_path)[0].get("meta", {})
+        ref = meta.get("reference_cycle_pa")
+        learnt = meta.get("reference", "mean" if ref is not None else "none")
+        if reference:
+            if learnt == "none":
+                raise ValueError(
+                    f"--reference: the model {model_path} learnt the pressure itself; a "
+                    "reference cycle needs a model trained with --reference mean or map"
+                )
+            from jaxengine.cli.tdnn_records import reference_cycle
+
+            ref = reference_cycle(reference, cylinder)
+        elif learnt == "map":
+            raise ValueError(
+                f"--reference: the model {model_path} learnt each cycle's deviation from its "
+                "operating point's mean cycle; give imported records of the test's operating "
+                "point (--reference design.h5)"
+            )
         items = {path: _load(model_path, path) for path in data}
+        for path, (kind, what, _) in items.items():
+            n = np.shape(what[0].result.crank_angle_deg)[-1] if kind == "measured" else None
+            if reference and n is not None and n != len(ref):
+                raise ValueError(
+                    f"--reference {reference[0]}: {len(ref)} crank angles a cycle, --data {path} "
+                    f"{n}; import both with the same --step-deg"
+                )
         calibrated = True
         for kind, what, _ in items.values():
             if kind == "measured":  # one file, one unit: all in V when one record is not in Pa
@@ -143,10 +178,10 @@ def predict_tdnn(
         attrs={"model": str(model_path), "rate_hz": model.rate_hz, "cylinder": cylinder},
         unit_true="Pa" if calibrated else "V",
     )
-    _summary(out, fields, calibrated)
+    _summary(out, fields, calibrated, None if not reference else (ref, rows[0][1], rows[0][2]))
 
 
-def _summary(out, fields, calibrated) -> None:
+def _summary(out, fields, calibrated, reference=None) -> None:
     from jaxengine.cli.common import plural
 
     ok = fields["cycle_valid"].astype(bool)
@@ -157,6 +192,16 @@ def _summary(out, fields, calibrated) -> None:
         err = (fields["pmax_pred"] - fields["pmax_true"])[ok] / scale
         msg += f"; peak pressure error mean {np.mean(err):+.3g} {unit}" if calibrated else ""
         msg += f", IMEP true {np.mean(fields['imep_true'][ok]) / scale:.3g} {unit}"
+        if reference is not None and calibrated:
+            from jaxengine.cli.prediction_file import cycle_labels
+
+            b1 = cycle_labels(np.asarray(reference[0])[None], reference[1], reference[2])
+            true = fields["pmax_true"][ok]
+            rel = lambda p: np.median(np.abs(p - true) / true)
+            msg += (
+                f"; peak pressure error median {100 * rel(fields['pmax_pred'][ok]):.1f} % "
+                f"(B1, the reference cycle alone: {100 * rel(b1['pmax'][0]):.1f} %)"
+            )
     typer.echo(msg + ("" if calibrated else " (uncalibrated: measured traces in V)"))
 
 

@@ -19,9 +19,11 @@ from jaxengine.cli.measured_data import (
 )
 
 
-REFERENCES = ("none", "mean")
-"""`--reference`: none (the network learns the pressure) or mean (the mean cycle of the training
-records, B0: the network learns each cycle's deviation from it)."""
+REFERENCES = ("none", "mean", "map")
+"""`--reference`: none (the network learns the pressure), mean (the mean cycle of the training
+records, B0: the network learns each cycle's deviation from it) or map (each --data file one
+operating point: the deviation from that file's mean cycle, B1; `predict tdnn --reference`
+gives the test's)."""
 
 
 def measured_training(
@@ -59,6 +61,8 @@ def measured_training(
     pattern = layout.get("wheel") or "60-2"
     out = {}
     for path, (_, entries, _) in loaded.items():
+        if reference == "map":  # this file's operating point: its own mean cycle
+            ref = records_mean_cycle(entries, cylinder)
         recs = []
         for e in entries:
             record_cycles(e, cylinder)  # the cylinder exists
@@ -77,7 +81,42 @@ def measured_training(
                 "give longer records"
             )
         out[path] = recs
-    return out, ref, layout
+    return out, (None if reference == "map" else ref), layout
+
+
+def records_mean_cycle(entries, cylinder: int = 0) -> np.ndarray:
+    """The mean of the valid calibrated cycles (Pa, [n_angles]) of imported records `entries`."""
+    from estimators.baselines import mean_cycle
+
+    cycles = [record_cycles(e, cylinder) for e in entries]
+    return mean_cycle([c[2] for c in cycles], [c[3] for c in cycles])
+
+
+def reference_cycle(paths, cylinder: int = 0) -> np.ndarray:
+    """`predict tdnn --reference`: the mean calibrated cycle (Pa, [n_angles]) of the imported
+    records of `paths` (the test's operating point); ValueError naming the file.
+
+    !!! example
+        ```python
+        import os, tempfile, jaxengine as je
+        from jaxengine.cli.tdnn_records import reference_cycle
+        from jaxengine.recording import import_recordings, records_dataset, synthetic_recording
+        spec = je.presets.get("si-1cyl")
+        d = tempfile.mkdtemp()
+        synthetic_recording(spec, path=os.path.join(d, "run.txt"), duration_s=0.4)
+        done, _ = import_recordings([os.path.join(d, "run.txt")], spec)
+        je.io.save(os.path.join(d, "ref.h5"), records_dataset(done, spec))
+        reference_cycle([os.path.join(d, "ref.h5")]).shape     # (1440,)
+        ```
+    """
+    entries = []
+    for path in paths:
+        m = load_measured(path)
+        if m is None:
+            raise ValueError(f"--reference {path}: not imported records (`jaxengine import`)")
+        check_calibrated(m[1], verb="predict")
+        entries += m[1]
+    return records_mean_cycle(entries, cylinder)
 
 
 def check_model_layout(model_path, trained: dict, found: dict, *, data: str) -> None:

@@ -125,6 +125,32 @@ def test_a_model_refuses_another_recording_rate_wheel_and_grid(records, tmp_path
     _error(r, "recording_rate_hz", str(slow))
 
 
+def test_a_model_on_the_map_adds_the_reference_records_mean_cycle(records, tmp_path):
+    d, a, b, model, on_mean = records
+    on_map = tmp_path / "tdnn_map.eqx"
+    train = ["train", "tdnn", "--delays", "64", "--lead", "16", "--steps", "0"]
+    r = _cli(*train, "--cycle-alpha", "1", "--data", a, "--data", b, "--out", on_map,
+             "--reference", "map")  # fmt: skip
+    assert r.exit_code == 0, r.output
+    out = tmp_path / "p.h5"
+    r = _cli("predict", "tdnn", "--model", on_map, "--data", b, "--out", out)
+    _error(r, "--reference", "operating point")
+    r = _cli("predict", "tdnn", "--model", model, "--data", b, "--reference", a, "--out", out)
+    _error(r, "--reference", "learnt the pressure itself")
+    r = _cli("predict", "tdnn", "--model", on_map, "--data", b, "--reference", b, "--out", out)
+    assert r.exit_code == 0 and "B1, the reference cycle alone" in r.output, r.output
+    with h5py.File(out) as f:
+        valid = f["cycle_valid"][...].astype(bool)
+        pmax = {k: f[f"pmax_{k}"][...][valid] for k in ("true", "pred")}
+    # the deviation from b's own mean cycle, added back on it: the peaks within 10 %
+    assert np.median(np.abs(pmax["pred"] - pmax["true"]) / pmax["true"]) < 0.1
+    # a reference on another grid is refused before predicting
+    fine = save(tmp_path / "fine.h5", step_deg=0.5)
+    r = _cli("predict", "tdnn", "--model", on_mean, "--data", a, "--reference", fine,
+             "--out", tmp_path / "q.h5")  # fmt: skip
+    _error(r, "--reference", "crank angles a cycle", "--step-deg")
+
+
 def _uncalibrated(path):
     ds = measured_dataset(seed=5)
     cal = eqx.tree_at(
