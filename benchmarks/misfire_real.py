@@ -57,7 +57,7 @@ FIGURE = ROOT / "benchmarks" / "results" / "misfire_real.png"
 MISFIRE_RATE = 0.15
 INTAKE_BAR = (0.5, 0.65, 0.8, 0.95)
 N_CYCLES = 60
-TRAIN_SEEDS, TEST_SEEDS = (11,), (12, 13, 14, 15)
+TRAIN_SEEDS, TEST_SEEDS = (11,), tuple(range(12, 32))  # 20 test runs: 95 % bounds of 99 % and 0.1 %
 
 
 def _bounds(k: int, n: int) -> tuple[float | None, float | None]:
