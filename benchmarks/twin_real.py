@@ -9,11 +9,13 @@ motored run-downs; every 4th fired record is held out, the first 20 others are f
 `fit.identify_engine` starts from the `genset-196` preset; the baseline is that preset with no
 fit (its own combustion correlations at the measured speed). Scores per held-out record: RMS of
 the mean-cycle pressure error (% of the measured peak), peak-angle error (deg), IMEP error (%),
-RMS error of the speed ripple (% of the measured ripple). float64. Writes
+RMS error of the speed ripple (% of the measured ripple), and the IMEP error in bar beside the
+relative one. `--tdc-shift per-folder` makes the import's TDC a twin unknown per folder
+(`fit.twin.tdc`; default none). float64. Writes
 benchmarks/results/twin_real.json (twin_real_quick.json with --quick) and
 benchmarks/results/twin_real.png.
 
-    python benchmarks/twin_real.py [--quick] [--data rec.h5 ...]
+    python benchmarks/twin_real.py [--quick] [--data rec.h5 ...] [--tdc-shift none]
     python benchmarks/twin_real.py --simulated     # the same protocol on simulated records
 
 `--simulated` runs the protocol on 26 records simulated from a known engine (the preset with
@@ -40,7 +42,7 @@ import numpy as np
 
 import fit
 import jaxengine as je
-from fit.twin import SCORE_NAMES, TARGETS
+from fit.twin import EXTRA_SCORES, SCORE_NAMES, TARGETS
 
 
 QUICK = "--quick" in sys.argv
@@ -53,6 +55,16 @@ FOLDER = os.path.join(DATA, "tue-4gb10")
 N_TRAIN = 6 if QUICK else 20
 GEOMETRY = ["--cylinders", "1", "--bore-mm", "67", "--stroke-mm", "55", "--conrod-mm", "84"]
 GEOMETRY += ["--compression-ratio", "8.5"]
+
+
+def _option(flag, default):
+    """The value after `flag` on the command line, else `default`."""
+    argv = sys.argv[1:]
+    return next((argv[i + 1] for i, a in enumerate(argv[:-1]) if a == flag), default)
+
+
+TDC_SHIFT = _option("--tdc-shift", "none")  # fit.identify_engine(tdc_shift=...)
+RIPPLE_WEIGHT = float(_option("--ripple-weight", "0.1"))  # fit.twin.SimSettings.ripple_weight
 
 
 def load_of(name):
@@ -135,6 +147,7 @@ def simulated():
         "device": str(jax.devices()[0]),
         "jax": jax.__version__,
         "platform": platform.platform(),
+        "load_average": os.getloadavg()[0],
         "n_fitted": n - len(hold),
         "held_out": hold,
         "simulate_s": sim_s,
@@ -179,27 +192,44 @@ def main():
     spec = je.presets.get("genset-196")
     t = time.perf_counter()
     tw = fit.identify_engine(
-        chosen, spec, holdout=held, operating=operating, max_steps=6 if QUICK else 15
+        chosen,
+        spec,
+        holdout=held,
+        operating=operating,
+        max_steps=6 if QUICK else 15,
+        tdc_shift=TDC_SHIFT,
+        settings=fit.twin.SimSettings(ripple_weight=RIPPLE_WEIGHT),
     )
     wall = time.perf_counter() - t
     scored = list(tw.holdout)
-    per = lambda s: {k: [float(s[k][i]) for i in scored] for k in SCORE_NAMES}
+    fitted = [i for i in range(len(tw.names)) if i not in tw.holdout]
+    names = SCORE_NAMES + EXTRA_SCORES
+    per = lambda s, idx=scored: {k: [float(s[k][i]) for i in idx] for k in names}
     results = {
         "device": str(jax.devices()[0]),
         "jax": jax.__version__,
         "platform": platform.platform(),
+        "load_average": os.getloadavg()[0],
         "n_records_imported": len(tg.names),
         "n_fitted_fired": len(train),
         "n_fitted_rundowns": len(runs),
         "held_out": [os.path.basename(n) for n in held],
         "import_s": import_s,
         "identify_s": wall,
+        "tdc_shift": TDC_SHIFT,
+        "ripple_weight": RIPPLE_WEIGHT,
         "identified": tw.shared,
         "identified_std": tw.shared_std,
+        "at_bounds": list(tw.at_bounds),
         "message": tw.message,
         "iterations": tw.iterations,
+        "cost_history": list(tw.cost_history),
         "holdout_scores": per(tw.scores),
         "holdout_baseline": per(tw.baseline_scores),
+        "train_records": [os.path.basename(tw.names[i]) for i in fitted],
+        "train_scores": per(tw.scores, fitted),
+        "train_baseline": per(tw.baseline_scores, fitted),
+        "records": [dict(r, name=os.path.basename(r["name"])) for r in tw.to_dict()["records"]],
         "holdout_median": tw.medians("holdout"),
         "holdout_baseline_median": tw.medians("holdout", baseline=True),
         "train_median": tw.medians("train"),

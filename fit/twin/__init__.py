@@ -18,10 +18,12 @@ from .parameters import (
     shared_guess as shared_guess,
 )
 from .report import (
+    EXTRA_SCORES as EXTRA_SCORES,
     SCORE_NAMES as SCORE_NAMES,
     TARGETS as TARGETS,
     TwinFit as TwinFit,
     score_records as score_records,
 )
 from .runs import effective_inertia as effective_inertia, rundown_friction as rundown_friction
+from .tdc import shift_angle as shift_angle, tdc_groups as tdc_groups
 from .twin_toml import save_twin as save_twin, twin_toml as twin_toml

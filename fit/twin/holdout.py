@@ -65,6 +65,77 @@ def predict_own(own, features, train, hold, motored, k=3):
     return out
 
 
+_A = 6.908  # any fixed Wiebe efficiency: the change of variables is exact both ways
+_FRACTIONS = np.array([0.1, 0.5, 0.9])
+
+
+def burn_angles(law):
+    """Wiebe laws [..., 3] (start deg, duration deg, m) as their 10, 50, 90 % burn angles
+    [..., 3] (deg after firing TDC): a held-out law is predicted in these, which vary smoothly
+    with the operating point where start, duration and m trade off against each other.
+
+    !!! example
+        ```python
+        import numpy as np
+        from fit.twin.holdout import burn_angles, wiebe_of_burn_angles
+        a = burn_angles(np.array([-20.0, 60.0, 2.0]))             # ~[-5.1, 7.9, 21.6]
+        wiebe_of_burn_angles(a)                                    # [-20, 60, 2] back
+        ```
+    """
+    w = np.asarray(law, float)
+    k = (-np.log1p(-_FRACTIONS) / _A) ** (1.0 / (w[..., 2:3] + 1.0))
+    return w[..., 0:1] + w[..., 1:2] * k
+
+
+def wiebe_of_burn_angles(angles, m_range=(0.05, 20.0)):
+    """Inverse of `burn_angles`: (start, duration, m) [..., 3] of 10/50/90 % angles [..., 3],
+    m by bisection on the ratio of the late to the early burn interval (clipped to the ratio
+    `m_range` allows)."""
+    a = np.asarray(angles, float)
+    ratio = (a[..., 2] - a[..., 1]) / np.maximum(a[..., 1] - a[..., 0], 1e-9)
+    k = -np.log1p(-_FRACTIONS) / _A
+
+    def r_of(m):
+        c = k[:, None] ** (1.0 / (np.atleast_1d(m)[None] + 1.0))
+        return (c[2] - c[1]) / (c[1] - c[0])
+
+    lo, hi = np.full(ratio.shape, m_range[0]), np.full(ratio.shape, m_range[1])
+    for _ in range(60):  # the ratio falls with m
+        mid = 0.5 * (lo + hi)
+        big = r_of(mid.ravel()).reshape(mid.shape) > ratio
+        lo, hi = np.where(big, mid, lo), np.where(big, hi, mid)
+    m = 0.5 * (lo + hi)
+    c = k[None] ** (1.0 / (m.reshape(-1, 1) + 1.0))
+    c = c.reshape(m.shape + (3,))
+    dur = (a[..., 2] - a[..., 0]) / (c[..., 2] - c[..., 0])
+    return np.stack([a[..., 0] - dur * c[..., 0], dur, m], -1)
+
+
+def predict_laws(own, features, train, hold, motored, k=3, m_range=(0.05, 20.0)):
+    """`predict_own` with the Wiebe law (columns 1-3 of `fit.twin.OWN`) predicted as its burn
+    angles (`burn_angles`) and turned back into a law (m within `m_range`); intake pressure
+    and energy as they are.
+
+    !!! example
+        ```python
+        import numpy as np
+        from fit.twin.holdout import predict_laws
+        own = np.array([[0.5, -30.0, 60.0, 2.0, 200.0], [0.9, -20.0, 50.0, 3.0, 400.0],
+                        [0.7, 0.0, 0.0, 0.0, 0.0]])
+        feats = np.array([[3000.0, 0.0], [3000.0, 1.0], [3000.0, 0.5]])
+        predict_laws(own, feats, [0, 1], [2], np.zeros(3, bool))[2]   # between the two
+        ```
+    """
+    x = np.array(own, float)
+    x[:, 1:4] = burn_angles(x[:, 1:4])
+    out = predict_own(x, features, train, hold, motored, k=k)
+    h = np.asarray(hold, int)
+    out[h, 1:4] = wiebe_of_burn_angles(out[h, 1:4], m_range) if h.size else out[h, 1:4]
+    keep = np.setdiff1d(np.arange(len(out)), h)
+    out[keep] = np.asarray(own, float)[keep]
+    return out
+
+
 def holdout_index(holdout, names):
     """Indices of the held-out records, given as indices or (ends of) file names."""
     if holdout is None:

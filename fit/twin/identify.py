@@ -23,7 +23,7 @@ from fit.twin.holdout import (
     entry_ops,
     holdout_index,
     operating_features,
-    predict_own,
+    predict_laws,
 )
 from fit.twin.objective import SimSettings, record_targets, ripple, twin_forward, twin_residual
 from fit.twin.parameters import (
@@ -37,6 +37,7 @@ from fit.twin.parameters import (
 )
 from fit.twin.report import TwinFit, score_records
 from fit.twin.runs import effective_inertia, rundown_friction
+from fit.twin.tdc import shift_angle, tdc_groups
 
 
 def _first_guess(spec, tg):
@@ -86,7 +87,15 @@ def _jacobians(spec, settings, zs, zo, box, tgt):
     return jax.vmap(one)(zo, box[2], box[3], tgt)
 
 
-def _target_arrays(tg):
+def _fitted_groups(names, scope, train):
+    """TDC groups [n] (-1: none) and their labels, keeping only groups with a fitted record."""
+    raw, labels = tdc_groups(names, scope)
+    kept = [g for g in range(len(labels)) if np.any(raw[np.asarray(train)] == g)]
+    group = np.array([kept.index(g) if g in kept else -1 for g in raw], int)
+    return group, tuple(labels[g] for g in kept)
+
+
+def _target_arrays(tg, group):
     # a record without a speed ripple (a speed held by a motoring dyno) scores pressure only:
     # its ripple rows get a scale that makes them vanish
     omega = tg.speed_rpm * math.pi / 30
@@ -100,6 +109,7 @@ def _target_arrays(tg):
             tg.motored.astype(float),
             tg.peak_pa,
             rrms,
+            group,
         )
     )
 
@@ -171,6 +181,7 @@ def identify_engine(
     bounds=None,
     settings=None,
     max_steps=15,
+    tdc_shift="none",
     progress=None,
 ):
     """Identify a twin of a real engine from its recordings (measured or simulated datasets).
@@ -184,9 +195,15 @@ def identify_engine(
       operating data alone.
     - `operating`: operating data [n_records] or [n_records, k] besides the measured mean speed
       (e.g. the electrical load), from which held-out records are predicted (a least-squares
-      plane through the fitted records of their kind, `fit.twin.holdout.predict_own`).
+      plane through the fitted records of their kind, the Wiebe law as its 10/50/90 % burn
+      angles, `fit.twin.holdout.predict_laws`).
     - `bounds`: a `fit.twin.TwinBounds`; `settings`: a `fit.twin.SimSettings`;
       `max_steps`: Levenberg-Marquardt steps; `progress`: a `(done, total)` callable.
+    - `tdc_shift`: the import's TDC as an unknown, one shift (deg) per folder of the records'
+      files ("per-folder"), one for all ("engine") or none ("none", the default: the shift is
+      not yet recovered on simulated records with a known one); the twin's cycle is moved by it
+      into the measurement's angle frame (`fit.twin.tdc`). A held-out record takes its
+      folder's shift (none when no fitted record shares its folder).
 
     **Returns:** a `fit.twin.TwinFit` (the fitted spec, identified values with 1-sigma, per
     record laws, load torque, scores against the baseline).
@@ -218,22 +235,29 @@ def identify_engine(
             "records: no fired record to fit (all motored); the twin needs combustion cycles."
         )
     feats = operating_features(tg.speed_rpm, operating)
+    group, labels = _fitted_groups(tg.names, tdc_shift, train)
     own0 = _first_guess(spec_guess, tg)
-    lo_s, hi_s = bounds.shared_box(spec_guess)
+    lo_s, hi_s = bounds.shared_box(spec_guess, len(labels))
     lo_o, hi_o = bounds.own_box(own0[:, 4])
     box = tuple(jnp.asarray(a) for a in (lo_s, hi_s, lo_o, hi_o))
-    tgt = _target_arrays(tg)
+    tgt = _target_arrays(tg, group)
     problem = (spec_guess, settings, box, tgt)
-    zs_guess = to_z(shared_guess(spec_guess), lo_s, hi_s)
+    zs_guess = to_z(shared_guess(spec_guess, len(labels)), lo_s, hi_s)
     zs, zo, history, jtj, sigma2, steps, msg = _lm(
         problem, zs_guess, to_z(own0, lo_o, hi_o), train, max_steps, progress
     )
     shared = np.asarray(to_value(zs, lo_s, hi_s))
-    own = predict_own(
-        np.asarray(to_value(jnp.asarray(zo), lo_o, hi_o)), feats, train, hold, tg.motored
+    own = predict_laws(
+        np.asarray(to_value(jnp.asarray(zo), lo_o, hi_o)),
+        feats,
+        train,
+        hold,
+        tg.motored,
+        m_range=bounds.m,
     )
     zo = to_z(own, lo_o, hi_o)
-    cov = np.linalg.pinv(jtj)[: len(SHARED), : len(SHARED)] * sigma2
+    p_sh = zs.shape[0]
+    cov = np.linalg.pinv(jtj)[:p_sh, :p_sh] * sigma2
     std = np.sqrt(np.maximum(np.diag(cov), 0)) * value_slope(zs, lo_s, hi_s)
     # run-downs: the twin's loss torque at each record's speed, then the friction constant
     _, sim = _forward(spec_guess, settings, jnp.asarray(zs), jnp.asarray(zo), box, tgt)
@@ -258,7 +282,10 @@ def identify_engine(
         )
     )
     score = lambda p, r: score_records(tg.theta, p, tg.pressure, r, tg.ripple, vol, tg.motored)
-    p_tw, rip_tw = np.asarray(sim.pressure[:, 0, 0]), np.asarray(ripple(sim.omega[:, 0]))
+    # the twin's cycles in the measurement's angle frame (each record's TDC shift)
+    shift = np.r_[shared[len(SHARED) :], 0.0][group][:, None]  # group -1: the appended 0
+    p_tw = np.asarray(shift_angle(sim.pressure[:, 0, 0], shift))
+    rip_tw = np.asarray(ripple(shift_angle(ripple(sim.omega[:, 0]), shift)))
     scores = score(p_tw, rip_tw)
     # baseline: the guess's correlations (fired), the guess motored (motored records)
     p_b, rip_b = baseline_cycles(spec_guess, settings, tg.speed_rpm, entry_ops(records, n))
@@ -269,9 +296,10 @@ def identify_engine(
     p_b[m] = np.asarray(sim_m.pressure[:, 0, 0])[m]
     rip_b[m] = np.asarray(ripple(sim_m.omega[:, 0]))[m]
     base = score(p_b, rip_b)
-    at_b = tuple(nm for nm, z in zip(SHARED, np.asarray(zs)) if abs(math.tanh(z)) > 0.99)
+    fitted_names = (*SHARED, *(f"tdc_shift_deg:{lb}" for lb in labels))
+    at_b = tuple(nm for nm, z in zip(fitted_names, np.asarray(zs)) if abs(math.tanh(z)) > 0.99)
     j_eff = effective_inertia(spec)
-    names = (*SHARED, "total_inertia", "friction_constant")
+    names = (*fitted_names, "total_inertia", "friction_constant")
     values = (*shared, j_eff, a)
     stds = (*std, std[0] / shared[0] * j_eff, a_std)
     return TwinFit(

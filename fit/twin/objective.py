@@ -18,6 +18,7 @@ import numpy as np
 
 import jaxengine as je
 from fit.twin.parameters import apply_shared, to_value
+from fit.twin.tdc import shift_angle
 
 
 def ripple(omega):
@@ -190,7 +191,8 @@ def record_targets(records, *, step_deg=1.0):
 @dataclasses.dataclass(frozen=True)
 class SimSettings:
     """How each record is simulated: integration step (deg) and warm-up cycles (the speed held
-    in all but the last); one recorded cycle, `ripple_weight` on the speed rows.
+    in all but the last); one recorded cycle, `ripple_weight` on the speed rows (0.1: on real
+    records the part of the ripple the crank model lacks would outweigh the pressure rows).
 
     !!! example
         ```python
@@ -201,7 +203,7 @@ class SimSettings:
 
     step_deg: float = 1.0
     warmup_cycles: int = 2
-    ripple_weight: float = 1.0
+    ripple_weight: float = 0.1
 
 
 def simulate_twin(spec, shared, own, speed_rpm, motored, settings: SimSettings):
@@ -241,7 +243,10 @@ def twin_forward(spec, settings, z_shared, z_own, box, target):
     the record has NaN).
 
     `box` = (shared lo, shared hi, own lo, own hi); `target` = (pressure [S], ripple [S],
-    speed_rpm, motored, peak, ripple_rms) of this record.
+    speed_rpm, motored, peak, ripple_rms[, group]) of this record; with `group` (an int, -1
+    for none) the simulated cycle is moved by the TDC shift `shared[4 + group]` into the
+    measurement's angle frame (`fit.twin.tdc`) before it is compared (the returned
+    `je.SimResult` stays in the engine's own frame).
 
     !!! example
         ```python
@@ -257,12 +262,15 @@ def twin_forward(spec, settings, z_shared, z_own, box, target):
         ```
     """
     lo_s, hi_s, lo_o, hi_o = box
-    p_meas, r_meas, rpm, motored, peak, rrms = target
-    res = simulate_twin(
-        spec, to_value(z_shared, lo_s, hi_s), to_value(z_own, lo_o, hi_o), rpm, motored, settings
-    )
+    p_meas, r_meas, rpm, motored, peak, rrms = target[:6]
+    shared = to_value(z_shared, lo_s, hi_s)
+    res = simulate_twin(spec, shared, to_value(z_own, lo_o, hi_o), rpm, motored, settings)
     p = res.pressure[0, 0]
     rip = ripple(res.omega[0])
+    if len(target) > 6 and shared.shape[0] > 4:
+        g = target[6]
+        shift = jnp.where(g >= 0, shared[4 + jnp.clip(g, 0, shared.shape[0] - 5)], 0.0)
+        p, rip = shift_angle(p, shift), ripple(shift_angle(rip, shift))
     ep = jnp.where(jnp.isfinite(p_meas), (p - jnp.nan_to_num(p_meas)) / peak, 0.0)
     er = jnp.where(jnp.isfinite(r_meas), (rip - jnp.nan_to_num(r_meas)) / rrms, 0.0)
     return jnp.concatenate([ep, settings.ripple_weight * er]), res

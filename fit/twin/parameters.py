@@ -28,7 +28,8 @@ class TwinBounds:
     - `inertia_scale`, `heat_transfer_scale`: (lo, hi) factors;
     - `compression_ratio`, `conrod`: (lo, hi) factors on the guess's value;
     - `intake_pressure_bar` (bar abs), `start_deg`, `duration_deg` (deg), `m` (-): (lo, hi);
-    - `energy_factor`: (lo, hi) factors on each record's first energy estimate (J).
+    - `energy_factor`: (lo, hi) factors on each record's first energy estimate (J);
+    - `tdc_shift_deg`: (lo, hi) deg, the shift of each mounting's TDC (`fit.twin.tdc`).
 
     !!! example
         ```python
@@ -43,9 +44,10 @@ class TwinBounds:
     heat_transfer_scale: tuple[float, float] = (0.3, 3.0)
     intake_pressure_bar: tuple[float, float] = (0.15, 1.6)
     start_deg: tuple[float, float] = (-70.0, 15.0)
-    duration_deg: tuple[float, float] = (10.0, 140.0)
+    duration_deg: tuple[float, float] = (10.0, 180.0)
     m: tuple[float, float] = (0.2, 6.0)
     energy_factor: tuple[float, float] = (0.2, 5.0)
+    tdc_shift_deg: tuple[float, float] = (-8.0, 8.0)
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -54,11 +56,12 @@ class TwinBounds:
                 raise ValueError(
                     f"TwinBounds.{f.name}=({lo}, {hi}): give finite bounds with lo < hi."
                 )
-            if f.name not in ("start_deg",) and lo <= 0:
+            if f.name not in ("start_deg", "tdc_shift_deg") and lo <= 0:
                 raise ValueError(f"TwinBounds.{f.name}: the lower bound must be > 0, got {lo}.")
 
-    def shared_box(self, spec):
-        """(lo [4], hi [4]) of the shared unknowns in physical units, for this guess."""
+    def shared_box(self, spec, n_shift=0):
+        """(lo [4 + n_shift], hi [4 + n_shift]) of the shared unknowns in physical units, for
+        this guess: `SHARED`, then `n_shift` TDC shifts (deg)."""
         g = spec.geometry
         cr, rod = float(g.compression_ratio), float(g.conrod)
         lo = [self.inertia_scale[0], cr * self.compression_ratio[0], rod * self.conrod[0]]
@@ -66,8 +69,8 @@ class TwinBounds:
         # a compression ratio must stay above 1 whatever the factors
         lo[1] = max(lo[1], 1.5)
         return (
-            np.array(lo + [self.heat_transfer_scale[0]]),
-            np.array(hi + [self.heat_transfer_scale[1]]),
+            np.array(lo + [self.heat_transfer_scale[0]] + [self.tdc_shift_deg[0]] * n_shift),
+            np.array(hi + [self.heat_transfer_scale[1]] + [self.tdc_shift_deg[1]] * n_shift),
         )
 
     def own_box(self, energy0):
@@ -97,7 +100,8 @@ def value_slope(z, lo, hi):
 
 
 def apply_shared(spec, shared):
-    """The spec with the shared unknowns [4] (values, not z) put in.
+    """The spec with the shared unknowns [4] (values, not z; TDC shifts after them ignored)
+    put in.
 
     The inertia factor multiplies every mass of the crank train and the load's (generator or
     dynamometer rotor) inertia: the fired speed ripple and a run-down see their sum.
@@ -130,7 +134,8 @@ def apply_shared(spec, shared):
     )
 
 
-def shared_guess(spec):
-    """The guess's shared values [4]: factor 1, its CR and conrod, factor 1."""
+def shared_guess(spec, n_shift=0):
+    """The guess's shared values [4 + n_shift]: factor 1, its CR and conrod, factor 1, then
+    no TDC shift (0 deg) per mounting."""
     g = spec.geometry
-    return np.array([1.0, float(g.compression_ratio), float(g.conrod), 1.0])
+    return np.array([1.0, float(g.compression_ratio), float(g.conrod), 1.0] + [0.0] * n_shift)

@@ -13,6 +13,10 @@ SCORE_NAMES = ("pressure_rms_pct", "peak_angle_err_deg", "imep_err_pct", "ripple
 (deg), |IMEP error| (% of the measured IMEP; NaN for motored records), RMS error of the speed
 ripple, omega minus its cycle mean (% of the measured ripple's RMS)."""
 
+EXTRA_SCORES = ("imep_err_bar",)
+"""Scored beside `SCORE_NAMES` with no target: |IMEP error| in bar (NaN for motored records),
+the absolute reading of a relative error on a small (no-load) IMEP."""
+
 TARGETS = {
     "pressure_rms_pct": 5.0,
     "peak_angle_err_deg": 2.0,
@@ -23,7 +27,8 @@ TARGETS = {
 
 
 def score_records(theta, p_sim, p_meas, rip_sim, rip_meas, volume, motored):
-    """Scores [n] of simulated against measured mean cycles, a dict keyed by `SCORE_NAMES`.
+    """Scores [n] of simulated against measured mean cycles, a dict keyed by `SCORE_NAMES`
+    and `EXTRA_SCORES` (and the IMEPs, Pa: `imep_sim_pa`, `imep_meas_pa`).
 
     `theta` [S] deg; `p_*` [n, S] Pa; `rip_*` [n, S] rad/s; `volume` [S] m^3 (the same for
     both, so the IMEP compares the pressures only); `motored` [n] bool.
@@ -50,6 +55,7 @@ def score_records(theta, p_sim, p_meas, rip_sim, rip_meas, volume, motored):
     i_sim = np.asarray(je.analysis.imep(p_sim, volume))
     i_meas = np.asarray(je.analysis.imep(np.nan_to_num(p_meas), volume))
     imep_err = np.where(motored, np.nan, np.abs(i_sim - i_meas) / np.abs(i_meas) * 100)
+    imep_bar = np.where(motored, np.nan, np.abs(i_sim - i_meas) / 1e5)
     rip_err = np.nan_to_num(np.atleast_2d(rip_sim) - np.atleast_2d(rip_meas))
     r_ref = np.sqrt(np.nanmean(np.atleast_2d(rip_meas) ** 2, -1))
     rms_r = np.sqrt(np.mean(rip_err**2, -1)) / r_ref * 100
@@ -58,9 +64,15 @@ def score_records(theta, p_sim, p_meas, rip_sim, rip_meas, volume, motored):
         "peak_angle_err_deg": np.abs(np.asarray(a_sim) - np.asarray(a_meas)),
         "imep_err_pct": imep_err,
         "ripple_rms_pct": rms_r,
+        "imep_err_bar": imep_bar,
         "imep_sim_pa": i_sim,
         "imep_meas_pa": i_meas,
     }
+
+
+def _scored(scores):
+    """The score names a dict holds: `SCORE_NAMES`, then those of `EXTRA_SCORES` it has."""
+    return SCORE_NAMES + tuple(k for k in EXTRA_SCORES if k in scores)
 
 
 def _median(scores, name, index=None):
@@ -130,7 +142,7 @@ class TwinFit:
         n = len(self.names)
         idx = self.holdout if which == "holdout" else [i for i in range(n) if i not in self.holdout]
         s = self.baseline_scores if baseline else self.scores
-        return {k: _median(s, k, idx) for k in SCORE_NAMES}
+        return {k: _median(s, k, idx) for k in _scored(s)}
 
     def summary(self) -> str:
         """A few lines for logs and the CLI."""
@@ -151,7 +163,10 @@ class TwinFit:
             t, b = self.medians(which), self.medians(which, baseline=True)
             lines.append(
                 f"{which} medians (twin / baseline; target): "
-                + "; ".join(f"{k} {t[k]:.3g} / {b[k]:.3g} ({TARGETS[k]})" for k in SCORE_NAMES)
+                + "; ".join(
+                    f"{k} {t[k]:.3g} / {b.get(k, float('nan')):.3g} ({TARGETS.get(k, '-')})"
+                    for k in t
+                )
             )
         if self.at_bounds:
             lines.append("at bounds: " + ", ".join(self.at_bounds))
@@ -176,9 +191,12 @@ class TwinFit:
                     ),
                     "load_torque_nm": plain(self.load_torque[i : i + 1])[0],
                     "rundown_loss_torque_nm": plain(self.rundown_loss_torque[i : i + 1])[0],
-                    "scores": {k: plain(self.scores[k][i : i + 1])[0] for k in SCORE_NAMES},
+                    "scores": {
+                        k: plain(self.scores[k][i : i + 1])[0] for k in _scored(self.scores)
+                    },
                     "baseline": {
-                        k: plain(self.baseline_scores[k][i : i + 1])[0] for k in SCORE_NAMES
+                        k: plain(self.baseline_scores[k][i : i + 1])[0]
+                        for k in _scored(self.baseline_scores)
                     },
                 }
                 for i in range(len(self.names))
@@ -211,7 +229,9 @@ class TwinFit:
         for which in ("train", "holdout") if self.holdout else ("train",):
             t, b = self.medians(which), self.medians(which, baseline=True)
             out += [
-                f"| {which} | {k} | {t[k]:.3g} | {b[k]:.3g} | {TARGETS[k]} |" for k in SCORE_NAMES
+                f"| {which} | {k} | {t[k]:.3g} | {b.get(k, float('nan')):.3g} | "
+                f"{TARGETS.get(k, '-')} |"
+                for k in t
             ]
         out += ["", self.summary().splitlines()[0]]
         return "\n".join(out) + "\n"
