@@ -274,6 +274,21 @@ def headlines() -> list[Headline]:
             "observer",
         )
     )
+    tw = load("twin_real")
+    th, tt = tw["holdout_median"], tw["targets"]
+    keys = ("pressure_rms_pct", "peak_angle_err_deg", "imep_err_pct", "ripple_rms_pct")
+    h.append(
+        Headline(
+            "twin of the genset on held-out records: pressure RMS (% of peak) / peak angle (deg) / "
+            "IMEP (%) / speed ripple (%) (preset, no fit: "
+            + " / ".join(num(tw["holdout_baseline_median"][k], 1) for k in keys)
+            + ")",
+            " / ".join(num(th[k], 1) for k in keys),
+            " / ".join(f"≤ {tt[k]:g}" for k in keys),
+            all(th[k] <= tt[k] for k in keys),
+            "real_data",
+        )
+    )
     mr = load("misfire_real")
     mt, mtw = mr["real"]["test"]["detector"], mr["twin"]["with_twin_threshold"]
     mtw = mtw["complete_misfires"]["detector"]
@@ -998,6 +1013,50 @@ def _angle_import_section(d: dict) -> str:
     return "\n".join(s)
 
 
+def _twin_real_section(d: dict) -> str:
+    """The calibrated twin on held-out genset records, beside the preset with no fit."""
+    s = ["## The calibrated twin on held-out recordings\n"]
+    idf, sd = d["identified"], d["identified_std"]
+    s.append(
+        f"`benchmarks/twin_real.py`: `fit.identify_engine` on {d['n_fitted_fired']} fired "
+        f"records and {d['n_fitted_rundowns']} run-downs of the import "
+        f"({d['n_records_imported']} records), from the `genset-196` preset; "
+        f"{len(d['held_out'])} whole records held out, each simulated from its operating data "
+        "alone (mean speed and electrical load: its intake pressure and Wiebe law predicted from "
+        "the fitted records). Baseline: the preset with the course's geometry and no fit. "
+        f"Identified: compression ratio {num(idf['compression_ratio'], 2)} ± "
+        f"{num(sd['compression_ratio'], 2)}, total inertia {num(idf['total_inertia'], 4)} kg m², "
+        f"Woschni factor {num(idf['heat_transfer_scale'], 2)} ± "
+        f"{num(sd['heat_transfer_scale'], 2)}; at a bound: "
+        f"{', '.join(d['at_bounds']) or 'none'}. Identification {num(d['identify_s'], 0)} s "
+        f"(load average {num(d['load_average'], 1)}).\n"
+    )
+    h, b, t, tg = (d[k] for k in ("holdout_median", "holdout_baseline_median", "train_median",
+                                  "targets"))  # fmt: skip
+    rows = []
+    for k, label, fmt in (
+        ("pressure_rms_pct", "mean-cycle pressure, RMS (% of the measured peak)", 1),
+        ("peak_angle_err_deg", "peak angle (deg)", 1),
+        ("imep_err_pct", "IMEP (%)", 1),
+        ("ripple_rms_pct", "speed ripple, RMS (% of the measured ripple)", 0),
+    ):
+        rows.append([label, num(h[k], fmt), num(b[k], fmt), num(t[k], fmt),
+                     f"≤ {tg[k]:g}: {met(h[k] <= tg[k])}"])  # fmt: skip
+    rows.append(["IMEP (bar)", num(h["imep_err_bar"], 2), num(b["imep_err_bar"], 2),
+                 num(t["imep_err_bar"], 2), ""])  # fmt: skip
+    s.append(table(["median error", "held out", "baseline (preset)", "fitted records", "target"],
+                   rows))  # fmt: skip
+    s.append(
+        "The measured ripple holds a tooth-to-tooth waveform (torsion and what is left of the "
+        "wheel's errors) that the lumped crank model does not make, so the ripple score stays "
+        "near the baseline's; its rows are weighted 0.1 in the fit so that they do not outweigh "
+        "the pressure.\n"
+    )
+    s.append(figure("twin_real.png", "A held-out record: measured, twin and baseline"))
+    s.append(source("twin_real"))
+    return "\n".join(s)
+
+
 def page_real_data() -> str:
     d = load("analysis_real_data")
     dep, ram, bal = d["depcik"], d["ramognino"], d["ballerini"]
@@ -1140,6 +1199,7 @@ def page_real_data() -> str:
     s.append(_angle_import_section(load("import_angle_domain")))
     s.append(_import_section(load("import_real")))
     s.append(_misfire_real_section(load("misfire_real")))
+    s.append(_twin_real_section(load("twin_real")))
     return "\n".join(s)
 
 
