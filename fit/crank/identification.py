@@ -8,18 +8,19 @@ are fitted alongside (nuisance parameters), so no warm-up transient and no dyno 
 the residual. The residual is the speed error at the sensor masses, divided by `noise_rad_s`.
 """
 
+import functools
 import math
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 from jax.flatten_util import ravel_pytree
 
 import jaxengine as je
 from fit.crank.cases import crank_cases
-from fit.crank.problem import CrankProblem, ScaledProblem, residual_jacobian
+from fit.crank.levenberg_marquardt import levenberg_marquardt
+from fit.crank.problem import CrankProblem, ScaledProblem, linearisation
 from fit.crank.report import CrankReport, describe_combination, identifiability, parameter_names
 from fit.training.gradient_mode import choose_mode
 
@@ -118,46 +119,41 @@ def identify_crank(
     rtol = (1e-7 if eps < 1e-10 else 1e-5) if rtol is None else rtol
     atol = (1e-7 if eps < 1e-10 else 1e-5) if atol is None else atol
     resid = eqx.filter_jit(problem.residual)
-    rms = lambda y: float(jnp.sqrt(jnp.mean(resid(y, args) ** 2)))
-    initial = rms(y0)
+    rms = lambda r: float(jnp.sqrt(jnp.mean(r**2)))
     # Scaling: every unknown in units of its own Jacobian column at the start, so LM's damping
     # (and Adam's step) treat a log-stiffness and a load torque alike.
+    r0, jac0 = linearisation(problem, y0, args)
+    initial = rms(r0)
     flat0, unravel = ravel_pytree(y0)
-    jac0 = residual_jacobian(problem, y0, args)
     norms = jnp.linalg.norm(jac0, axis=0)
     flat_scale = jnp.where(norms > 0, 1.0 / jnp.maximum(norms, 1e-300), 1.0)
     scale = unravel(flat_scale)
-    scaled = ScaledProblem(problem, y0, scale)
-    u0 = jax.tree_util.tree_map(jnp.zeros_like, y0)
     train_report = None
+    jac = None  # d residual / d y at the fitted point, when the method formed it
     if method == "lm":
-        solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
-        sol = _lm(scaled, solver, u0, args, max_steps)
-        u = sol.value
-        iterations = int(sol.stats["num_steps"])
-        ok = bool(sol.result == optx.RESULTS.successful)
-        message = (
-            "successful"
-            if ok
-            else ("max_steps reached" if iterations >= max_steps else str(sol.result))
+        lm = levenberg_marquardt(
+            problem, y0, scale, args, r0, jac0, rtol=rtol, atol=atol, max_steps=max_steps
         )
+        y, final, jac = lm.y, rms(lm.residual), lm.jacobian
+        iterations = lm.steps
+        ok = lm.converged
+        message = "successful" if ok else "max_steps reached"
     else:
-        import optax
-
         from fit.training.loop import train
 
         # L-BFGS (zoom line search): on this ill-conditioned problem it ends with an 8x lower
         # residual than Adam in the same 800 steps (benchmarks/fit_crank.py)
-        opt = optax.lbfgs() if optimizer is None else optimizer
+        opt = _default_lbfgs() if optimizer is None else optimizer
         # forward: the block Jacobian, one tangent per train parameter and own nuisance of a
         # point (32 for dmb-i4 with 2 cycles) at about 1.1 forward passes each, against about 9
         # for the reverse sweep (benchmarks/fit_speed.py): "auto" goes by that count
         n_tangents = int(y0["z"].size) + sum(int(y0[k][0].size) for k in y0 if k != "z")
         mode = choose_mode(gradient, n_tangents)
+        scaled = ScaledProblem(problem, y0, scale)
         plain = ScaledProblem(problem, y0, scale, plain=mode == "reverse")
         u, train_report = train(
-            u0,
-            lambda q, _: jnp.sum(plain(q, args) ** 2),
+            jax.tree_util.tree_map(jnp.zeros_like, y0),
+            _SumOfSquares(plain, args),
             {"dummy": jnp.zeros((1,))},
             optimizer=opt,
             steps=steps,
@@ -170,11 +166,11 @@ def identify_crank(
         tail = losses[-max(len(losses) // 10, 2) :]
         ok = bool(np.isfinite(losses[-1]) and (np.max(tail) - np.min(tail)) < 1e-3 * np.min(tail))
         message = "loss settled" if ok else "loss still falling (raise steps)"
-    y = scaled.unscale(u)
-    final = rms(y)
+        y = scaled.unscale(u)
+        final = rms(resid(y, args))
     crank_fit = problem.crank(y["z"])
     fitted = eqx.tree_at(lambda s: s.crank, spec, crank_fit)
-    sv, vt = identifiability(problem, y, args)
+    sv, vt = identifiability(problem, y, args, jac)
     names = parameter_names(n_l)
     unident = tuple(
         describe_combination(vt[k], names) for k in range(len(sv)) if sv[k] < threshold * sv[0]
@@ -208,6 +204,20 @@ def identify_crank(
     return fitted, report
 
 
-@eqx.filter_jit
-def _lm(fn, solver, u0, args, max_steps):
-    return optx.least_squares(fn, solver, u0, args, max_steps=max_steps, throw=False)
+class _SumOfSquares(eqx.Module):
+    """The optax path's loss, a module (its arrays traced, not captured), so that `train`'s
+    compiled step serves every fit with the same shapes."""
+
+    problem: ScaledProblem
+    args: tuple
+
+    def __call__(self, u, batch):
+        del batch
+        return jnp.sum(self.problem(u, self.args) ** 2)
+
+
+@functools.cache
+def _default_lbfgs():
+    import optax
+
+    return optax.lbfgs()

@@ -135,8 +135,33 @@ class ScaledProblem(eqx.Module):
 
 
 @eqx.filter_jit
-def residual_jacobian(problem, y, args):
-    """d(residual)/d(y) [rows, unknowns], columns in `ravel_pytree(y)` order."""
-    jac = jax.jacfwd(lambda yy: problem.residual(yy, args).reshape(-1))(y)
+def linearisation(problem, y, args):
+    """(flat weighted residual [rows], d residual / d y [rows, unknowns]) of a `CrankProblem`
+    at the pytree `y`, one block linearisation; columns in `ravel_pytree(y)` order.
+
+    !!! example
+        ```python
+        import jax, jax.numpy as jnp, jaxengine as je
+        from fit.crank import CrankProblem, crank_cases
+        from fit.crank.problem import linearisation
+        spec = je.presets.get("dmb-i4")
+        res = je.simulate(spec, je.OperatingPoint(speed_rpm=2000.0), n_cycles=2,
+                          key=jax.random.key(0), output_step_deg=2.0)
+        cases, init = crank_cases(spec, res)
+        c = spec.crank
+        log0 = jnp.log(jnp.concatenate([c.inertia, c.stiffness, c.damping]))
+        problem = CrankProblem(spec, log0, 3.0, init["masses"])
+        y = {"z": jnp.zeros(16), "twist": jnp.zeros((1, 6)), "domega": jnp.zeros((1, 6)),
+             "load": jnp.asarray(init["load"], float)}
+        r, jac = linearisation(problem, y, (cases, jnp.asarray(init["omega"], float)))
+        # jac.shape == (r.size, 30)
+        ```
+    """
+
+    def both(yy):
+        r = problem.residual(yy, args).reshape(-1)
+        return r, r
+
+    jac, r = jax.jacfwd(both, has_aux=True)(y)
     leaves = jax.tree_util.tree_leaves(jac)
-    return jnp.concatenate([leaf.reshape(leaf.shape[0], -1) for leaf in leaves], 1)
+    return r, jnp.concatenate([leaf.reshape(leaf.shape[0], -1) for leaf in leaves], 1)

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from fit.crank.problem import residual_jacobian
+from fit.crank.problem import linearisation
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,9 +76,10 @@ def parameter_names(n_l):
     )
 
 
-def identifiability(problem, y, args):
-    """Singular values / right vectors of d(residual)/d(log p), nuisance projected out."""
-    jac = np.asarray(residual_jacobian(problem, y, args), float)
+def identifiability(problem, y, args, jac=None):
+    """Singular values / right vectors of d(residual)/d(log p), nuisance projected out; `jac`:
+    d(residual)/d(y) at `y` when already formed (else linearised here)."""
+    jac = np.asarray(linearisation(problem, y, args)[1] if jac is None else jac, float)
     mark = {k: jnp.zeros_like(v) if k != "z" else jnp.ones_like(v) for k, v in y.items()}
     is_z = np.asarray(ravel_pytree(mark)[0]) > 0.5
     # columns of z: d r / d z; d logp / d z = 1 - tanh^2

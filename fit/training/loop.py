@@ -4,13 +4,17 @@ Every gradient-trained model (the optax crank fit, the TDNN, the LOLIMOT fine-tu
 `train`. A step draws its batch (a random minibatch of fixed data, or a freshly simulated batch from
 `sample(key)`), evaluates the loss and its gradient (reverse mode, or forward mode for few
 parameters: `fit.training.gradient_mode`), and applies the optimiser update, all inside
-one `eqx.filter_jit`. Validation runs every `val_every` steps; the best model on validation is
+one module-level `eqx.filter_jit` taking the loss, the optimiser, the model and the batch, so a
+repeat `train` with the same loss, optimiser object and shapes compiles nothing. The losses stay
+on the device and come back every `val_every` steps (and at the text progress line's steps).
+Validation runs every `val_every` steps; the best model on validation is
 kept, and training stops early when it has not improved for `patience` validations.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -18,6 +22,7 @@ from typing import Any
 
 import equinox as eqx
 import jax
+import jax.numpy as jnp
 import numpy as np
 import optax
 
@@ -77,6 +82,12 @@ def minibatch(data: Any, batch_size: int, key: jax.Array) -> Any:
     return jax.tree_util.tree_map(lambda leaf: leaf[index], data)
 
 
+@functools.cache
+def _default_optimizer():
+    """`optax.adam(1e-3)`, one object, so that the compiled step is reused across calls."""
+    return optax.adam(1e-3)
+
+
 def _check_data(data: Any, name: str) -> int:
     leaves = jax.tree_util.tree_leaves(data)
     if not leaves:
@@ -90,6 +101,45 @@ def _check_data(data: Any, name: str) -> int:
             f"got leading sizes {sorted(map(str, sizes))}"
         )
     return int(sizes.pop())
+
+
+@eqx.filter_jit
+def _train_step(
+    loss_fn, static, optimizer, mode, sample, batch_size, p, state, step_key, data, live
+):
+    """One optimiser step, compiled once per loss, optimiser, model structure and shapes (a
+    repeat `train` with the same ones compiles nothing). `live` False (a non-finite loss at an
+    earlier step) leaves the model and the optimiser state as they are."""
+
+    def loss_of(q, batch):
+        return loss_fn(eqx.combine(q, static), batch)
+
+    # the loss as differentiated: forward mode answers reverse-mode requests too (the line
+    # searches of optax.lbfgs differentiate `value_fn` themselves)
+    diff_loss = forward_gradient(loss_of) if mode == "forward" else loss_of
+    if sample is not None:
+        batch = sample(step_key)
+    elif batch_size is None:
+        batch = data
+    else:
+        batch = minibatch(data, batch_size, step_key)
+    value, grads = eqx.filter_value_and_grad(diff_loss)(p, batch)
+    if isinstance(optimizer, optax.GradientTransformationExtraArgs):
+        # line-search optimisers (optax.lbfgs) take the loss itself; others ignore it
+        updates, new_state = optimizer.update(
+            grads, state, p, value=value, grad=grads, value_fn=lambda q: diff_loss(q, batch)
+        )
+    else:
+        updates, new_state = optimizer.update(grads, state, p)
+    new_p = eqx.apply_updates(p, updates)
+    keep = lambda new, old: jnp.where(live, new, old) if eqx.is_array(new) else new
+    new_p, new_state = jax.tree_util.tree_map(keep, (new_p, new_state), (p, state))
+    return new_p, new_state, value, live & jnp.isfinite(value)
+
+
+@eqx.filter_jit
+def _validate(loss_fn, static, p, batch):
+    return loss_fn(eqx.combine(p, static), batch)
 
 
 def train(
@@ -157,41 +207,13 @@ def train(
             )
     if val_data is not None:
         _check_data(val_data, "val_data")
-    optimizer = optax.adam(1e-3) if optimizer is None else optimizer
+    optimizer = _default_optimizer() if optimizer is None else optimizer
     key = jax.random.key(0) if key is None else key
 
     params, static = eqx.partition(model, trainable)
     opt_state = optimizer.init(params)
     mode = choose_mode(gradient, parameter_count(params))
-
-    def batch_for(step_key):
-        if sample is not None:
-            return sample(step_key)
-        if batch_size is None:
-            return data
-        return minibatch(data, batch_size, step_key)
-
-    def loss_of(p, batch):
-        return loss_fn(eqx.combine(p, static), batch)
-
-    # the loss as differentiated: forward mode answers reverse-mode requests too (the line
-    # searches of optax.lbfgs differentiate `value_fn` themselves)
-    diff_loss = forward_gradient(loss_of) if mode == "forward" else loss_of
-
-    @eqx.filter_jit
-    def step(p, state, step_key):
-        batch = batch_for(step_key)
-        value, grads = eqx.filter_value_and_grad(diff_loss)(p, batch)
-        if isinstance(optimizer, optax.GradientTransformationExtraArgs):
-            # line-search optimisers (optax.lbfgs) take the loss itself; others ignore it
-            updates, state = optimizer.update(
-                grads, state, p, value=value, grad=grads, value_fn=lambda q: diff_loss(q, batch)
-            )
-        else:
-            updates, state = optimizer.update(grads, state, p)
-        return eqx.apply_updates(p, updates), state, value
-
-    validate = eqx.filter_jit(loss_of)
+    fixed = (loss_fn, static, optimizer, mode, sample, batch_size)
 
     train_loss = np.full(steps, np.nan)
     val_steps: list[int] = []
@@ -203,18 +225,32 @@ def train(
     compile_s = 0.0
 
     report_progress = as_progress(progress, description)
+    text = isinstance(report_progress, TextProgress)
+    live = jnp.asarray(True)
+    pending: list[jax.Array] = []  # this stretch's losses, still on the device
     taken = 0
     for i in range(steps):
-        params, opt_state, value = step(params, opt_state, jax.random.fold_in(key, i))
-        train_loss[i] = float(value)
-        taken = i + 1
-        if i == 0:
-            compile_s = time.perf_counter() - start
-        if not np.isfinite(train_loss[i]):
-            break
+        params, opt_state, value, live = _train_step(
+            *fixed, params, opt_state, jax.random.fold_in(key, i), data, live
+        )
+        pending.append(value)
         last = i == steps - 1
-        if val_data is not None and ((i + 1) % val_every == 0 or last):
-            v = float(validate(params, val_data))
+        at_val = val_data is not None and ((i + 1) % val_every == 0 or last)
+        shown = report_progress and (i % 10 == 0 or last)
+        if i == 0 or at_val or last or (i + 1) % val_every == 0 or (shown and text):
+            # the losses come back here only; a non-finite one froze the model at that step
+            first = i + 1 - len(pending)
+            train_loss[first : i + 1] = np.asarray(jnp.stack(pending))
+            pending = []
+            if i == 0:
+                compile_s = time.perf_counter() - start
+            bad = np.flatnonzero(~np.isfinite(train_loss[first : i + 1]))
+            if bad.size:
+                taken = first + int(bad[0]) + 1
+                break
+        taken = i + 1
+        if at_val:
+            v = float(_validate(loss_fn, static, params, val_data))
             val_steps.append(i + 1)
             val_loss.append(v)
             if v < best[0]:
@@ -223,7 +259,7 @@ def train(
                 bad_validations += 1
                 if patience is not None and bad_validations >= patience:
                     stopped_early = True
-        if report_progress and (i % 10 == 0 or last or stopped_early):
+        if report_progress and (shown or stopped_early):
             if isinstance(report_progress, TextProgress):
                 shown_val = f"  val {val_loss[-1]:.4g}" if val_loss else ""
                 report_progress.note = f"loss {train_loss[i]:.4g}{shown_val}"
