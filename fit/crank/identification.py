@@ -1,5 +1,6 @@
 """Crank-train identification (paper 002, eq. 13): J, K, C from measured crank speed, with the
-measured cylinder pressures as inputs, by Levenberg-Marquardt (optimistix) or optax.
+measured cylinder pressures as inputs, by Levenberg-Marquardt (`fit.crank.levenberg_marquardt`)
+or optax.
 
 The fitted parameters are the logs of the N_L inertias, N_L-1 stiffnesses and N_L-1 dampings
 (16 for dmb-i4), bounded by a tanh map to [p0 / bound, p0 * bound] around the starting spec.
@@ -55,7 +56,8 @@ def identify_crank(
       points are fitted jointly), holding `pressure`, `crank_angle_deg` and the speeds named by
       `signals` ("sensor": `omega` at `spec.crank.sensor_mass`, "encoder": `encoder_omega` at
       `spec.crank.encoder_mass`); `load_torque` is used as the starting load when present.
-    - `method`: "lm" (optimistix Levenberg-Marquardt, the paper's method) or "optax" (default
+    - `method`: "lm" (Levenberg-Marquardt, the paper's method, with optimistix's damping rule
+      and stopping test: `fit.crank.levenberg_marquardt`) or "optax" (default
       `optax.lbfgs()` through `fit.train`; `optimizer=` and `steps=`).
     - `noise_rad_s`: the speed noise of each signal (weights the residual).
     - `substeps`: integration steps per recorded sample (pressure interpolated between samples);
