@@ -1,6 +1,5 @@
 """Crank-train identification (paper 002, eq. 13): J, K, C from measured crank speed, with the
-measured cylinder pressures as inputs, by Levenberg-Marquardt (`fit.crank.levenberg_marquardt`)
-or optax.
+measured cylinder pressures as inputs, by Levenberg-Marquardt (optimistix) or optax.
 
 The fitted parameters are the logs of the N_L inertias, N_L-1 stiffnesses and N_L-1 dampings
 (16 for dmb-i4), bounded by a tanh map to [p0 / bound, p0 * bound] around the starting spec.
@@ -16,11 +15,11 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 from jax.flatten_util import ravel_pytree
 
 import jaxengine as je
 from fit.crank.cases import crank_cases
-from fit.crank.levenberg_marquardt import levenberg_marquardt
 from fit.crank.problem import CrankProblem, ScaledProblem, linearisation
 from fit.crank.report import CrankReport, describe_combination, identifiability, parameter_names
 from fit.training.gradient_mode import choose_mode
@@ -56,8 +55,7 @@ def identify_crank(
       points are fitted jointly), holding `pressure`, `crank_angle_deg` and the speeds named by
       `signals` ("sensor": `omega` at `spec.crank.sensor_mass`, "encoder": `encoder_omega` at
       `spec.crank.encoder_mass`); `load_torque` is used as the starting load when present.
-    - `method`: "lm" (Levenberg-Marquardt, the paper's method, with optimistix's damping rule
-      and stopping test: `fit.crank.levenberg_marquardt`) or "optax" (default
+    - `method`: "lm" (optimistix Levenberg-Marquardt, the paper's method) or "optax" (default
       `optax.lbfgs()` through `fit.train`; `optimizer=` and `steps=`).
     - `noise_rad_s`: the speed noise of each signal (weights the residual).
     - `substeps`: integration steps per recorded sample (pressure interpolated between samples);
@@ -131,15 +129,20 @@ def identify_crank(
     flat_scale = jnp.where(norms > 0, 1.0 / jnp.maximum(norms, 1e-300), 1.0)
     scale = unravel(flat_scale)
     train_report = None
-    jac = None  # d residual / d y at the fitted point, when the method formed it
     if method == "lm":
-        lm = levenberg_marquardt(
-            problem, y0, scale, args, r0, jac0, rtol=rtol, atol=atol, max_steps=max_steps
+        scaled = ScaledProblem(problem, y0, scale)
+        solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
+        u0 = jax.tree_util.tree_map(jnp.zeros_like, y0)
+        sol = _lm(scaled, solver, u0, args, max_steps)
+        y = scaled.unscale(sol.value)
+        final = rms(resid(y, args))
+        iterations = int(sol.stats["num_steps"])
+        ok = bool(sol.result == optx.RESULTS.successful)
+        message = (
+            "successful"
+            if ok
+            else ("max_steps reached" if iterations >= max_steps else str(sol.result))
         )
-        y, final, jac = lm.y, rms(lm.residual), lm.jacobian
-        iterations = lm.steps
-        ok = lm.converged
-        message = "successful" if ok else "max_steps reached"
     else:
         from fit.training.loop import train
 
@@ -172,7 +175,7 @@ def identify_crank(
         final = rms(resid(y, args))
     crank_fit = problem.crank(y["z"])
     fitted = eqx.tree_at(lambda s: s.crank, spec, crank_fit)
-    sv, vt = identifiability(problem, y, args, jac)
+    sv, vt = identifiability(problem, y, args)
     names = parameter_names(n_l)
     unident = tuple(
         describe_combination(vt[k], names) for k in range(len(sv)) if sv[k] < threshold * sv[0]
@@ -223,3 +226,8 @@ def _default_lbfgs():
     import optax
 
     return optax.lbfgs()
+
+
+@eqx.filter_jit
+def _lm(fn, solver, u0, args, max_steps):
+    return optx.least_squares(fn, solver, u0, args, max_steps=max_steps, throw=False)

@@ -56,7 +56,7 @@ class CrankProblem(eqx.Module):
         """The weighted residual, with a forward-mode derivative that uses the block structure:
         operating point o depends on the crank parameters and on its own nuisance only, so its
         Jacobian takes 3 N_L - 2 + 2 N_L + 2 n_cycles tangents (load and friction per cycle), not
-        all the unknowns' (the LM linearises once per accepted step and then only multiplies)."""
+        all the unknowns' (the optimistix LM linearises once per step and then only multiplies)."""
         return _residual_block(self, y, args)
 
     def block_jacobian(self, y, args):
