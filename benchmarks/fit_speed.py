@@ -14,8 +14,9 @@ Three measurements, float64, on reduced versions of the fits' own benchmark conf
    current ones, in alternating rounds so that the shared machine's load drift hits both; the
    max difference in the fitted parameters.
    Crank: one operating point (1500 rpm) x 2 cycles at 0.5 deg (fit_crank.py: two points), 30
-   Levenberg-Marquardt steps (there: up to 100), and the optax path (L-BFGS, 40 steps) with
-   `gradient="reverse"` against "forward". Wiebe from pressure: 60 engine cycles x 4
+   Levenberg-Marquardt steps (there: up to 100), and the optax path (L-BFGS, 40 steps,
+   `gradient="reverse"`), each as of `BEFORE` (fit/crank and fit/training/loop.py from git)
+   against the current code. Wiebe from pressure: 60 engine cycles x 4
    cylinders (fit_wiebe_pressure.py: 1,000 cycles, float32). Wiebe from speed: 2 of the 8
    operating points x 3 cycles, 6 iterations (fit_wiebe_speed.py: all 8).
 
@@ -46,12 +47,16 @@ import jaxengine as je
 from fit.training.gradient_mode import FORWARD_MAX_PARAMS, value_and_grad
 
 
-BEFORE = "e75a2f8"  # the crank fit before the one-pass linearisations
+# the crank fit before its own Levenberg-Marquardt loop (a Jacobian only at accepted steps, one
+# linearisation program for the scaling, the steps and the report) and before `fit.train`'s
+# module-level compiled step (the optax path recompiled its step on every call)
+BEFORE = "14fc8ac"
 # the Wiebe fits before the module-level compiled LM programs (tables as arguments)
 WIEBE_BEFORE = "03b3584"
 RESULT = "benchmarks/results/fit_speed.json"
 ROUNDS = 2
 WIEBE_ROUNDS = 3  # a first call and two repeat calls (their median)
+CRANK_ROUNDS = 3
 
 
 def old_module(name, path, replace=(), commit=BEFORE):
@@ -191,27 +196,30 @@ def crank_ratios(start, ops, res):
 
 
 def crank_fits(start, ops, res, truth):
-    old_problem = old_module("_before_crank_problem", "fit/crank/problem.py")
-    del old_problem
-    old = old_module(
-        "_before_crank_identification",
-        "fit/crank/identification.py",
-        replace=[("from fit.crank.problem import", "from _before_crank_problem import")],
-    )
+    del truth
+    old_module("_before_crank_problem", "fit/crank/problem.py")
+    old_module("_before_train_loop", "fit/training/loop.py")
+    to_old = [
+        ("from fit.crank.problem import", "from _before_crank_problem import"),
+        ("from fit.crank.report import", "from _before_crank_report import"),
+        ("from fit.training.loop import", "from _before_train_loop import"),
+    ]
+    old_module("_before_crank_report", "fit/crank/report.py", replace=to_old)
+    old = old_module("_before_crank_identification", "fit/crank/identification.py", replace=to_old)
+    optax_kw = dict(method="optax", steps=40, gradient="reverse")
     runs = {
         "lm_before": lambda: old.identify_crank(start, res, ops=ops, max_steps=30),
         "lm_after": lambda: fit.identify_crank(start, res, ops=ops, max_steps=30),
-        "optax_reverse": lambda: fit.identify_crank(
-            start, res, ops=ops, method="optax", steps=40, gradient="reverse"
-        ),
-        "optax_forward": lambda: fit.identify_crank(
-            start, res, ops=ops, method="optax", steps=40, gradient="forward"
-        ),
+        "optax_before": lambda: old.identify_crank(start, res, ops=ops, **optax_kw),
+        "optax_after": lambda: fit.identify_crank(start, res, ops=ops, **optax_kw),
     }
-    return _rounds(runs, lambda out: np.asarray(out[1].values), pairs=_CRANK_PAIRS)
+    out = _rounds(
+        runs, lambda out: np.asarray(out[1].values), pairs=_CRANK_PAIRS, rounds=CRANK_ROUNDS
+    )
+    return {"before_commit": BEFORE, **out}
 
 
-_CRANK_PAIRS = {"lm": ("lm_before", "lm_after"), "optax": ("optax_reverse", "optax_forward")}
+_CRANK_PAIRS = {"lm": ("lm_before", "lm_after"), "optax": ("optax_before", "optax_after")}
 
 
 def _rounds(runs, values, pairs, rounds=ROUNDS):
@@ -368,6 +376,7 @@ def main():
         "cpu_count": os.cpu_count(),
         "before_commit": BEFORE,
         "rounds": ROUNDS,
+        "crank_rounds": CRANK_ROUNDS,
         "wiebe_rounds": WIEBE_ROUNDS,
     }
     start = time.perf_counter()

@@ -2786,7 +2786,7 @@ def _fit_speed_section(f: dict) -> str:
     rows = []
     for label, part, key in [
         ("crank, Levenberg-Marquardt", "crank_fit", "lm"),
-        ("crank, optax L-BFGS: reverse → forward", "crank_fit", "optax"),
+        ("crank, optax L-BFGS", "crank_fit", "optax"),
         ("Wiebe from pressure", "wiebe_pressure", "fit"),
         ("Wiebe from speed", "wiebe_speed", "fit"),
         ("Wiebe from speed, old path first", "wiebe_speed_before_first", "fit"),
