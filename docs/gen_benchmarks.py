@@ -119,6 +119,9 @@ class Headline:
     page: str
 
 
+LOW_SPEED_TARGET = 1500  # recorded cycles/s at 600 rpm, float32 (the speed issue's target)
+
+
 def headlines() -> list[Headline]:
     h = []
     st = load("simulate_throughput")["summary"]
@@ -135,8 +138,8 @@ def headlines() -> list[Headline]:
         Headline(
             "simulate, float32, 600 rpm (recorded cycles/s)",
             num(st["float32_cycles_per_s_600rpm"], 0),
-            f"≥ {st['targets']['cycles_per_s_float32']:,}",
-            st["float32_cycles_per_s_600rpm"] >= st["targets"]["cycles_per_s_float32"],
+            f"≥ {LOW_SPEED_TARGET:,}",
+            st["float32_cycles_per_s_600rpm"] >= LOW_SPEED_TARGET,
             "simulator",
         )
     )
