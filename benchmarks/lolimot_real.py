@@ -36,6 +36,7 @@ from real_split import split_records  # noqa: E402
 
 import jaxengine as je  # noqa: E402
 from estimators.cycle_scores import cycle_skill  # noqa: E402
+from jaxengine.cli.lolimot_records import on_the_map  # noqa: E402
 from jaxengine.cli.prediction_file import cycle_labels  # noqa: E402
 from jaxengine.recording import engine_for_recording, import_recordings, records_dataset  # noqa: E402
 
@@ -112,8 +113,7 @@ def main() -> None:
     on_map = np.full(pred.shape, np.nan)
     for i, s in enumerate(names):
         k = est & (record == i)
-        if k.any():
-            on_map[k] = b1[s] + pred[k] - pred[k].mean()
+        on_map[k] = on_the_map(pred[k], record[k], b1[s])
     rows = {}
     for i, s in enumerate(names):
         k = est & (record == i)

@@ -71,23 +71,14 @@ def reference_mfb50(paths: list[Path]) -> float:
         round(reference_mfb50([os.path.join(d, "ref.h5")]))
         ```
     """
-    from jaxengine.cli.measured_data import load_measured
+    from jaxengine.cli.measured_data import reference_entries
     from jaxengine.cli.prediction_file import cycle_labels
 
     labels = []
-    for path in paths:
-        m = load_measured(path)
-        if m is None:
-            raise ValueError(f"--reference {path}: not imported records (`jaxengine import`)")
-        for e in m[1]:
-            if e.problem:
-                raise ValueError(
-                    f"--reference {e.name}: {e.problem}; the map value is the MFB50 of the "
-                    "calibrated pressure: re-import it calibrated or leave it out"
-                )
-            th, v, p, valid = record_cycles(e, 0)
-            mfb = cycle_labels(p, th, v)["mfb50"][valid]
-            labels.append(mfb[np.isfinite(mfb)])
+    for e in reference_entries(paths):
+        th, v, p, valid = record_cycles(e, 0)
+        mfb = cycle_labels(p, th, v)["mfb50"][valid]
+        labels.append(mfb[np.isfinite(mfb)])
     cat = np.concatenate(labels) if labels else np.zeros(0)
     if cat.size == 0:
         raise ValueError(f"--reference {paths[0]}: no valid fired cycle to take the MFB50 of")

@@ -175,3 +175,46 @@ def record_cycles(entry: MeasuredEntry, cylinder: int, *, calibrated: bool = Tru
         valid = np.all(np.isfinite(p), axis=1)
     theta = np.asarray(r.crank_angle_deg, np.float64)
     return theta, np.asarray(r.volume, np.float64)[cylinder], p, valid
+
+
+def records_mean_cycle(entries, cylinder: int = 0) -> np.ndarray:
+    """The mean of the valid, finite calibrated cycles (Pa, [n_angles]) of imported records
+    `entries` (B1 when they are one operating point's).
+
+    !!! example
+        ```python
+        import os, tempfile, jaxengine as je
+        from jaxengine.cli.measured_data import records_mean_cycle, reference_entries
+        from jaxengine.recording import import_recordings, records_dataset, synthetic_recording
+        spec = je.presets.get("si-1cyl")
+        d = tempfile.mkdtemp()
+        synthetic_recording(spec, path=os.path.join(d, "run.txt"), duration_s=0.4)
+        done, _ = import_recordings([os.path.join(d, "run.txt")], spec)
+        je.io.save(os.path.join(d, "ref.h5"), records_dataset(done, spec))
+        entries = reference_entries([os.path.join(d, "ref.h5")])
+        records_mean_cycle(entries).shape     # (1440,)
+        ```
+    """
+    from estimators.baselines import mean_cycle
+
+    cycles = [record_cycles(e, cylinder) for e in entries]
+    return mean_cycle([c[2] for c in cycles], [c[3] for c in cycles])
+
+
+def reference_entries(paths, option: str = "--reference") -> list[MeasuredEntry]:
+    """The calibrated imported records of `paths` (records of an operating point whose mean a
+    virtual sensor is put on); ValueError naming the file or record and the fix; example at
+    `records_mean_cycle`."""
+    entries = []
+    for path in paths:
+        m = load_measured(path)
+        if m is None:
+            raise ValueError(f"{option} {path}: not imported records (`jaxengine import`)")
+        for e in m[1]:
+            if e.problem:
+                raise ValueError(
+                    f"{option} {e.name}: {e.problem}; the reference is read from the calibrated "
+                    "pressure: re-import it calibrated or leave it out"
+                )
+        entries += m[1]
+    return entries

@@ -25,7 +25,12 @@ import numpy as np
 import typer
 
 from jaxengine.cli.common import plural
-from jaxengine.cli.measured_data import check_calibrated, load_measured, record_cycles
+from jaxengine.cli.measured_data import (
+    check_calibrated,
+    load_measured,
+    record_cycles,
+    records_mean_cycle,
+)
 
 
 def _spec(engine: str | None):
@@ -47,15 +52,6 @@ def _spec(engine: str | None):
     return je.load_spec(engine)
 
 
-def _mean_cycle(results) -> np.ndarray:
-    """The mean of the valid, finite calibrated cycles (Pa) [n_angles] of cylinder 1."""
-    cycles = []
-    for r in results:
-        p = np.asarray(r.pressure, np.float64)[:, 0]
-        cycles.append(p[np.asarray(r.cycle_valid, bool) & np.all(np.isfinite(p), axis=1)])
-    return np.concatenate(cycles).mean(axis=0)
-
-
 def _design(paths, spec):
     """(the map, the design points' intake pressures (bar), their mean speed (rpm), their mean
     measured cycles [n_points, n_angles] (Pa), in the map's order)."""
@@ -68,7 +64,7 @@ def _design(paths, spec):
             "records of other recordings at the operating point (e.g. earlier repeats), from "
             "whose calibrated pressure the observer's Wiebe law is identified"
         )
-    groups = []
+    groups, means = [], []
     for path in paths:
         m = load_measured(path)
         if m is None:
@@ -80,6 +76,7 @@ def _design(paths, spec):
                 "calibrated pressure: re-import it calibrated or leave it out"
             )
         groups.append([e.result for e in m[1]])
+        means.append(records_mean_cycle(m[1]))
     pins = np.array([record_intake_pressure(g, spec) for g in groups])
     order = np.argsort(pins)
     if np.any(np.diff(pins[order]) <= 0):
@@ -89,7 +86,7 @@ def _design(paths, spec):
         )
     speed = float(np.mean([np.nanmean(r.mean_speed_rpm) for g in groups for r in g]))
     law = record_wiebe_map(spec, [groups[i] for i in order], [speed], pins[order])
-    means = np.stack([_mean_cycle(groups[i]) for i in order])
+    means = np.stack([means[i] for i in order])
     return law, pins[order], speed, means
 
 

@@ -16,6 +16,8 @@ from jaxengine.cli.measured_data import (
     check_calibrated,
     load_measured,
     record_cycles,
+    records_mean_cycle,
+    reference_entries,
 )
 
 
@@ -34,7 +36,6 @@ def measured_training(
 
     ValueError naming the record whose TDC or gain was not calibrated, or the file and the field
     when the files are not of one engine, wheel, recording rate and grid."""
-    from estimators.baselines import mean_cycle
     from estimators.tdnn.measured_input import measured_records
     from jaxengine import io
 
@@ -56,8 +57,7 @@ def measured_training(
         io.check_layout(layout, lay, model=f"--data {first}", data=str(path), fields=fields)
     ref = None
     if reference == "mean" and loaded:
-        cycles = [record_cycles(e, cylinder) for _, es, _ in loaded.values() for e in es]
-        ref = mean_cycle([c[2] for c in cycles], [c[3] for c in cycles])
+        ref = records_mean_cycle([e for _, es, _ in loaded.values() for e in es], cylinder)
     pattern = layout.get("wheel") or "60-2"
     out = {}
     for path, (_, entries, _) in loaded.items():
@@ -84,14 +84,6 @@ def measured_training(
     return out, (None if reference == "map" else ref), layout
 
 
-def records_mean_cycle(entries, cylinder: int = 0) -> np.ndarray:
-    """The mean of the valid calibrated cycles (Pa, [n_angles]) of imported records `entries`."""
-    from estimators.baselines import mean_cycle
-
-    cycles = [record_cycles(e, cylinder) for e in entries]
-    return mean_cycle([c[2] for c in cycles], [c[3] for c in cycles])
-
-
 def reference_cycle(paths, cylinder: int = 0) -> np.ndarray:
     """`predict tdnn --reference`: the mean calibrated cycle (Pa, [n_angles]) of the imported
     records of `paths` (the test's operating point); ValueError naming the file.
@@ -109,14 +101,7 @@ def reference_cycle(paths, cylinder: int = 0) -> np.ndarray:
         reference_cycle([os.path.join(d, "ref.h5")]).shape     # (1440,)
         ```
     """
-    entries = []
-    for path in paths:
-        m = load_measured(path)
-        if m is None:
-            raise ValueError(f"--reference {path}: not imported records (`jaxengine import`)")
-        check_calibrated(m[1], verb="predict")
-        entries += m[1]
-    return records_mean_cycle(entries, cylinder)
+    return records_mean_cycle(reference_entries(paths), cylinder)
 
 
 def check_model_layout(model_path, trained: dict, found: dict, *, data: str) -> None:
