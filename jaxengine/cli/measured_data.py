@@ -207,6 +207,8 @@ def reference_entries(paths, option: str = "--reference") -> list[MeasuredEntry]
     `records_mean_cycle`."""
     entries = []
     for path in paths:
+        if not Path(path).is_file():
+            raise ValueError(f"{option} {path}: no such file")
         m = load_measured(path)
         if m is None:
             raise ValueError(f"{option} {path}: not imported records (`jaxengine import`)")
