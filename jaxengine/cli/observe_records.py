@@ -66,6 +66,8 @@ def _design(paths, spec):
         )
     groups, means = [], []
     for path in paths:
+        if not Path(path).is_file():
+            raise ValueError(f"--design {path}: no such file")
         m = load_measured(path)
         if m is None:
             raise ValueError(f"--design {path}: not imported records (`jaxengine import`)")
